@@ -1,0 +1,54 @@
+# The README's two set-up commands: `make run` and `make test`.
+# Both create .venv when missing and install what they need; every install
+# uses constraints.txt (torch==2.13.0, the CPU build).
+
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+PIP := $(BIN)/python -m pip
+PIP_INSTALL := $(PIP) install --disable-pip-version-check -q -c constraints.txt
+RUN_ARGS ?= features ../shared/data/substitution/clouds --out runs/substitution_esf.csv
+
+.PHONY: run test lint format bench system-deps clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(VENV)/.installed: pyproject.toml constraints.txt | $(BIN)/python
+	$(PIP_INSTALL) -e .
+	touch $@
+
+$(VENV)/.installed-dev: pyproject.toml constraints.txt | $(BIN)/python
+	$(PIP_INSTALL) -e '.[dev]'
+	touch $@ $(VENV)/.installed
+
+system-deps:
+	@bash .ci/system-deps
+
+# Until the simulated job exists (issue 5), `make run` runs the most complete
+# end-to-end command the project has: ESF features of the 30 real objects.
+run: system-deps $(VENV)/.installed
+	@echo "make run: the simulated job is not built yet; running the most complete"
+	@echo "end-to-end command so far: executive $(RUN_ARGS)"
+	@mkdir -p runs
+	$(BIN)/executive $(RUN_ARGS)
+
+lint: $(VENV)/.installed-dev
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: $(VENV)/.installed-dev
+	$(BIN)/ruff check --fix .
+	$(BIN)/ruff format .
+
+test: system-deps $(VENV)/.installed-dev lint
+	$(BIN)/python -m pytest
+
+bench: system-deps $(VENV)/.installed
+	@for script in bench/*.py; do \
+		echo "== $$script"; \
+		$(BIN)/python $$script || exit 1; \
+	done
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache *.egg-info
