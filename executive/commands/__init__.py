@@ -19,7 +19,9 @@ import importlib
 from types import ModuleType
 
 # Order is the order shown in `executive --help`.
-COMMAND_MODULES: list[str] = []
+COMMAND_MODULES: list[str] = [
+    "executive.commands.segment",
+]
 
 
 def load_commands() -> list[ModuleType]:
