@@ -1,0 +1,216 @@
+"""One registry of device backends, chosen by configuration.
+
+Each device kind ("arm", "scio", "camera") has named backends ("mock", "sim",
+"zenoh", "serial"); a backend is a factory ``(settings, shared) -> device``. The
+built-in backends are registered as ``"module:function"`` strings and imported only
+when chosen, so choosing "mock" never imports pybullet or zenoh. A behaviour never
+imports a backend: the tree gets a :class:`Devices` bundle at setup.
+
+Configuration (a robot TOML file, or what ``executive run --backend`` implies)::
+
+    [arm]
+    backend = "mock"
+    delays = { pick = 0.2 }
+
+    [scio]
+    backend = "serial"
+    port = "/dev/ttyUSB0"
+
+Every key but ``backend`` is the backend's own setting, passed to its factory.
+``shared`` lets backends of one run share a resource (the sim backends share one
+pybullet world; zenoh backends one session): :meth:`SharedResources.get_or_create`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from drivers.arm.protocol import Arm
+from drivers.camera.protocol import Camera
+from drivers.scio.protocol import Scio
+from scorers.errors import ConfigError
+
+DEVICE_KINDS: tuple[str, ...] = ("arm", "scio", "camera")
+_PROTOCOLS: dict[str, type] = {"arm": Arm, "scio": Scio, "camera": Camera}
+
+
+class SharedResources:
+    """Resources several backends of one run share, closed together at the end."""
+
+    def __init__(self) -> None:
+        self._resources: dict[str, Any] = {}
+
+    def put(self, key: str, resource: Any) -> None:
+        """Provide a resource up front (e.g. a simulated world the caller built)."""
+        if key in self._resources:
+            raise ConfigError(f"shared resource {key!r} is already set")
+        self._resources[key] = resource
+
+    def get_or_create(self, key: str, create: Callable[[], Any]) -> Any:
+        """The resource under ``key``, created by ``create()`` on first use."""
+        if key not in self._resources:
+            self._resources[key] = create()
+        return self._resources[key]
+
+    def close(self) -> None:
+        """Close every resource that has a ``close()``, newest first."""
+        for resource in reversed(list(self._resources.values())):
+            close = getattr(resource, "close", None)
+            if callable(close):
+                close()
+        self._resources.clear()
+
+
+Factory = Callable[[Mapping[str, Any], SharedResources], Any]
+
+# name -> "module:function"; the module is imported when the backend is chosen.
+_registry: dict[str, dict[str, Factory | str]] = {
+    "arm": {
+        "mock": "drivers.arm.mock:create",
+        "sim": "drivers.arm.sim:create",
+        "zenoh": "drivers.arm.zenoh:create",
+    },
+    "scio": {
+        "mock": "drivers.scio.mock:create",
+        "sim": "drivers.scio.sim:create",
+        "zenoh": "drivers.scio.zenoh:create",
+        "serial": "drivers.scio.serial:create",
+    },
+    "camera": {
+        "mock": "drivers.camera.mock:create",
+        "sim": "drivers.camera.sim:create",
+        "zenoh": "drivers.camera.zenoh:create",
+    },
+}
+
+
+def _check_kind(kind: str) -> None:
+    if kind not in DEVICE_KINDS:
+        raise ConfigError(f"unknown device kind {kind!r} (known: {', '.join(DEVICE_KINDS)})")
+
+
+def register(kind: str, backend: str, factory: Factory | str) -> None:
+    """Add or replace a backend: a factory, or its "module:function" path."""
+    _check_kind(kind)
+    _registry[kind][backend] = factory
+
+
+def backends(kind: str) -> tuple[str, ...]:
+    """The backend names registered for a device kind."""
+    _check_kind(kind)
+    return tuple(sorted(_registry[kind]))
+
+
+def _resolve(kind: str, backend: str) -> Factory:
+    _check_kind(kind)
+    known = _registry[kind]
+    if backend not in known:
+        raise ConfigError(
+            f"{kind}: unknown backend {backend!r} (known: {', '.join(sorted(known))})"
+        )
+    factory = known[backend]
+    if isinstance(factory, str):
+        module_name, _, function = factory.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as error:
+            raise ConfigError(
+                f"{kind}: backend {backend!r} is not available here ({error}); "
+                f"choose another backend ({', '.join(sorted(known))})"
+            ) from error
+        factory = getattr(module, function)
+    return factory
+
+
+def create(
+    kind: str,
+    backend: str,
+    *,
+    settings: Mapping[str, Any] | None = None,
+    shared: SharedResources | None = None,
+) -> Any:
+    """Build one device of ``kind`` with ``backend`` and its settings."""
+    factory = _resolve(kind, backend)
+    device = factory(dict(settings or {}), shared or SharedResources())
+    if not isinstance(device, _PROTOCOLS[kind]):
+        raise ConfigError(
+            f"{kind}: backend {backend!r} built a {type(device).__name__}, which does not "
+            f"implement the {_PROTOCOLS[kind].__name__} protocol"
+        )
+    return device
+
+
+def check_settings(
+    kind: str, backend: str, settings: Mapping[str, Any], *, allowed: tuple[str, ...]
+) -> dict[str, Any]:
+    """``settings`` as a dict, or ConfigError naming the unknown keys (for factories)."""
+    unknown = sorted(set(settings) - set(allowed))
+    if unknown:
+        raise ConfigError(
+            f"[{kind}] backend {backend!r}: unknown setting(s) {', '.join(unknown)} "
+            f"(known: {', '.join(allowed) or 'none'})"
+        )
+    return dict(settings)
+
+
+@dataclass
+class Devices:
+    """The devices of one run, handed to every behaviour's ``setup(devices=...)``."""
+
+    arm: Arm
+    scio: Scio
+    camera: Camera
+    shared: SharedResources = field(default_factory=SharedResources)
+
+    def connect(self) -> None:
+        """Connect every device (blocking; before the first tick)."""
+        for device in (self.arm, self.scio, self.camera):
+            device.connect()
+
+    def close(self) -> None:
+        """Close every device, then the shared resources; safe to call twice."""
+        for device in (self.camera, self.scio, self.arm):
+            device.close()
+        self.shared.close()
+
+
+def create_devices(
+    config: Mapping[str, Mapping[str, Any]],
+    *,
+    default_backend: str | None = None,
+    shared: SharedResources | None = None,
+) -> Devices:
+    """Build the three devices from a configuration like the module docstring's.
+
+    A device missing from ``config``, or without ``backend``, uses ``default_backend``;
+    with neither it is a ConfigError naming the device. ``shared`` may hold resources
+    provided up front (:meth:`SharedResources.put`); the returned Devices own them and
+    close them in :meth:`Devices.close`.
+    """
+    unknown = sorted(set(config) - set(DEVICE_KINDS))
+    if unknown:
+        raise ConfigError(
+            f"robot configuration: unknown device section(s) {', '.join(unknown)} "
+            f"(known: {', '.join(DEVICE_KINDS)})"
+        )
+    shared = shared if shared is not None else SharedResources()
+    built: dict[str, Any] = {}
+    try:
+        for kind in DEVICE_KINDS:
+            section = dict(config.get(kind, {}))
+            backend = section.pop("backend", default_backend)
+            if backend is None:
+                raise ConfigError(
+                    f"robot configuration: no backend for the {kind} "
+                    f"(set [{kind}] backend = one of {', '.join(backends(kind))})"
+                )
+            built[kind] = create(kind, str(backend), settings=section, shared=shared)
+    except BaseException:
+        for device in built.values():
+            device.close()
+        shared.close()
+        raise
+    return Devices(arm=built["arm"], scio=built["scio"], camera=built["camera"], shared=shared)

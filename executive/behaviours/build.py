@@ -1,0 +1,97 @@
+"""Build the candidate tool: pick a substitute, or pick the handle and attach the part to it.
+
+A construction's objects are (action part, handle): the arm picks the handle, then
+attaches the action part to it the way the ranking says (pierce, grasp, magnetic).
+A task failure (cannot grasp, cannot attach) fails the attempt as ``build_failed`` and
+the tree tears down and falls through to the next candidate; a device fault also
+stops the arm and ends the run.
+"""
+
+from __future__ import annotations
+
+from py_trees.common import Status
+
+from drivers.arm.protocol import ObjectRef
+from drivers.errors import DeviceFault
+from executive import blackboard as bb
+from executive.behaviours.device_steps import DeviceSteps, Step
+from scorers.errors import InputError, MacgyverError
+
+
+class Build(DeviceSteps):
+    """Build ``candidate`` from ``observations``; ``attempt_outcome`` says why on failure.
+
+    - ``setup(devices=...)``: keeps the devices (it uses the arm).
+    - ``initialise()``: reads the candidate, plans pick (and attach), starts the pick.
+    - ``update()``: polls the current motion; RUNNING until the tool is in hand.
+    - ``terminate(INVALID)``: cancels the running motion.
+    """
+
+    def __init__(
+        self,
+        *,
+        name: str = "Build",
+        pick_timeout: float | None = 60.0,
+        attach_timeout: float | None = 60.0,
+    ) -> None:
+        super().__init__(name, read=(bb.CANDIDATE, bb.OBSERVATIONS), write=(bb.ATTEMPT_OUTCOME,))
+        self._pick_timeout = pick_timeout
+        self._attach_timeout = attach_timeout
+        self._candidate: bb.RankingEntry | None = None
+
+    def _observed(self, name: str) -> bb.Observation:
+        for observation in bb.get(self.board, bb.OBSERVATIONS, ()):
+            if observation.name == name:
+                return observation
+        raise InputError(f"candidate names {name!r}, which is not among the scanned objects")
+
+    def plan(self) -> list[Step]:
+        """Substitute: pick it. Construction: pick the handle, attach the part."""
+        arm = self.devices.arm
+        candidate: bb.RankingEntry = self.board.get(bb.CANDIDATE)
+        self._candidate = candidate
+        parts = [self._observed(name).ref() for name in candidate.objects]
+        if candidate.kind == "substitute":
+            (tool,) = parts
+            return [self._pick_step(tool)]
+        part, handle = parts
+        attachment = candidate.attachment or "grasp"
+        return [
+            self._pick_step(handle),
+            Step(
+                description=f"attach {part.name} to {handle.name} ({attachment})",
+                start=lambda: arm.attach(
+                    part=part,
+                    handle=handle,
+                    attachment=attachment,
+                    points=candidate.attachment_points,
+                ),
+                device=arm.name,
+                timeout=self._attach_timeout,
+            ),
+        ]
+
+    def _pick_step(self, target: ObjectRef) -> Step:
+        arm = self.devices.arm
+        return Step(
+            description=f"pick {target.name}",
+            start=lambda: arm.pick(target=target),
+            device=arm.name,
+            timeout=self._pick_timeout,
+        )
+
+    def succeeded(self) -> Status:
+        """The tool is in hand."""
+        assert self._candidate is not None
+        self.feedback_message = f"built {self._candidate.label()}"
+        return Status.SUCCESS
+
+    def failed(self, error: MacgyverError, step: Step) -> Status:
+        """Record ``build_failed``; on a device fault stop the arm and end the run."""
+        reason = f"{step.description}: {error}"
+        if isinstance(error, DeviceFault):
+            self.record_fault(error, stop_arm=True)
+            reason = f"device fault during {reason}"
+        self.board.set(bb.ATTEMPT_OUTCOME, bb.AttemptOutcome(outcome="build_failed", reason=reason))
+        self.feedback_message = f"build failed: {reason}"
+        return Status.FAILURE

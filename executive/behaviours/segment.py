@@ -1,0 +1,129 @@
+"""Segment: capture the workspace and cut the objects out of it.
+
+Two steps, each a job: the camera's capture, then the segmenter on a worker thread
+(RANSAC and clustering take a few hundred milliseconds, too long for a tick). The
+segmenter is injected (:class:`Segmenter`); :func:`segment_workspace` is the default,
+PCL's tabletop pipeline in ``scorers.segmentation``, naming each cluster after the
+object most of its pixels show when the camera labels pixels (a simulator does), else
+``object_1``, ``object_2``, ... largest first.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Protocol
+
+import numpy as np
+from py_trees.common import Status
+
+from drivers.camera.protocol import CameraFrame
+from drivers.errors import DeviceFault
+from drivers.jobs import Job, ThreadJob
+from executive import blackboard as bb
+from executive.behaviours.device_steps import DeviceSteps, Step
+from scorers.errors import MacgyverError
+
+
+class Segmenter(Protocol):
+    """Turns one camera frame into the objects on the table (may take a while)."""
+
+    def __call__(self, frame: CameraFrame) -> list[bb.Observation]: ...
+
+
+def segment_workspace(frame: CameraFrame) -> list[bb.Observation]:
+    """The tabletop segmentation of ``frame``, clusters named as the module docstring says."""
+    from scorers.segmentation import segment_frame
+
+    found = segment_frame(frame.rgbd)
+    names: list[str] = []
+    for index, item in enumerate(found.objects, start=1):
+        name = f"object_{index}"
+        if frame.labels is not None:
+            labels = np.asarray(frame.labels).ravel()[item.indices]
+            counts = Counter(int(label) for label in labels if int(label) in frame.label_names)
+            if counts:
+                name = frame.label_names[counts.most_common(1)[0][0]]
+        # Two clusters of one object (occlusion splits it) keep distinct names.
+        while name in names:
+            name = f"{name}'"
+        names.append(name)
+    return [
+        bb.Observation(name=name, points=item.points)
+        for name, item in zip(names, found.objects, strict=True)
+    ]
+
+
+class Segment(DeviceSteps):
+    """Capture a frame, segment it, write ``segments``; FAILURE when the table is empty.
+
+    - ``setup(devices=...)``: keeps the devices (it uses the camera).
+    - ``initialise()``: starts the capture.
+    - ``update()``: polls the capture, then the segmentation job; RUNNING until both end.
+    - ``terminate(INVALID)``: cancels whichever job runs.
+    """
+
+    def __init__(
+        self,
+        *,
+        name: str = "Segment workspace",
+        segmenter: Segmenter = segment_workspace,
+        capture_timeout: float | None = 10.0,
+        segment_timeout: float | None = 60.0,
+    ) -> None:
+        super().__init__(name, write=(bb.SEGMENTS,))
+        self._segmenter = segmenter
+        self._capture_timeout = capture_timeout
+        self._segment_timeout = segment_timeout
+        self._frame: CameraFrame | None = None
+        self._found: list[bb.Observation] = []
+
+    def plan(self) -> list[Step]:
+        """Capture, then segment."""
+        camera = self.devices.camera
+        return [
+            Step(
+                description=f"capture with {camera.name}",
+                start=camera.capture,
+                device=camera.name,
+                timeout=self._capture_timeout,
+                on_result=self._keep_frame,
+            ),
+            Step(
+                description="segment the frame",
+                start=self._start_segmentation,
+                device="segmentation",
+                timeout=self._segment_timeout,
+                on_result=self._keep_objects,
+            ),
+        ]
+
+    def _keep_frame(self, frame: CameraFrame) -> None:
+        self._frame = frame
+
+    def _start_segmentation(self) -> Job[list[bb.Observation]]:
+        frame = self._frame
+        assert frame is not None  # the capture step ran first
+        return ThreadJob(lambda token: self._segmenter(frame), description="segment the frame")
+
+    def _keep_objects(self, found: list[bb.Observation]) -> None:
+        self._found = list(found)
+
+    def succeeded(self) -> Status:
+        """Write the segments; an empty table ends the run."""
+        self.board.set(bb.SEGMENTS, tuple(self._found))
+        if not self._found:
+            self.feedback_message = "no objects on the table"
+            self.end_run("segmentation found no objects on the table")
+            return Status.FAILURE
+        names = ", ".join(found.name for found in self._found)
+        self.feedback_message = f"{len(self._found)} objects: {names}"
+        return Status.SUCCESS
+
+    def failed(self, error: MacgyverError, step: Step) -> Status:
+        """A camera fault or a segmentation error ends the run."""
+        self.feedback_message = f"{step.description} failed: {error}"
+        if isinstance(error, DeviceFault) and step.device == self.devices.camera.name:
+            self.record_fault(error, stop_arm=False)
+        else:
+            self.end_run(f"{step.description} failed: {error}")
+        return Status.FAILURE

@@ -1,0 +1,73 @@
+"""The actions a tool can serve, the materials the scorers know, and which suit which.
+
+The action-to-material table is data, not code: ``scorers/data/action_materials.toml``
+(a user may edit it and retrain the material scorer).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+from pathlib import Path
+
+from scorers.errors import InputError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+ACTIONS: tuple[str, ...] = ("hit", "scoop", "flip", "screw", "rake", "squeegee", "cut", "poke")
+MATERIALS: tuple[str, ...] = ("metal", "wood", "plastic", "paper", "foam")
+# Materials a piercing handle can go through (DESIGN.md: foam and paper).
+PIERCEABLE_MATERIALS: frozenset[str] = frozenset({"foam", "paper"})
+
+ACTION_MATERIALS_PATH = Path(__file__).resolve().parent / "data" / "action_materials.toml"
+
+
+def check_action(name: str) -> str:
+    """Return ``name`` if it is a known action, else raise InputError listing the known ones."""
+    if name not in ACTIONS:
+        raise InputError(f"unknown action {name!r} (known: {', '.join(ACTIONS)})")
+    return name
+
+
+def load_action_materials(path: str | os.PathLike[str] | None = None) -> dict[str, frozenset[str]]:
+    """Read the action-to-material table: ``{action: frozenset of suitable materials}``.
+
+    Every action in ``ACTIONS`` must be listed, with at least one material; raise
+    InputError naming the file and the entry otherwise.
+    """
+    path = Path(path) if path is not None else ACTION_MATERIALS_PATH
+    try:
+        document = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    table = document.get("actions")
+    if not isinstance(table, dict):
+        raise InputError(f"{path}: expected an [actions] table")
+    unknown = sorted(set(table) - set(ACTIONS))
+    if unknown:
+        raise InputError(f"{path}: unknown action {unknown[0]!r} (known: {', '.join(ACTIONS)})")
+    result = {}
+    for action in ACTIONS:
+        if action not in table:
+            raise InputError(f"{path}: action {action!r} is missing from [actions]")
+        materials = table[action]
+        if (
+            not isinstance(materials, list)
+            or not materials
+            or not all(isinstance(m, str) and m.strip() for m in materials)
+        ):
+            raise InputError(f"{path}: [actions].{action} must be a non-empty list of names")
+        result[action] = frozenset(m.strip().lower() for m in materials)
+    return result
+
+
+def table_digest(table: dict[str, frozenset[str]]) -> str:
+    """A stable sha256 of a table's content, recorded in model cards to detect edits."""
+    text = ";".join(f"{action}={','.join(sorted(table[action]))}" for action in sorted(table))
+    return hashlib.sha256(text.encode()).hexdigest()

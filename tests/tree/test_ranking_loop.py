@@ -1,0 +1,135 @@
+"""The ranking loop: fall through on failure, stop at success, max attempts or exhaustion."""
+
+from __future__ import annotations
+
+import math
+
+from drivers.arm.mock import MockArm
+from drivers.errors import AttachmentImpossible, DeviceError, GraspFailed
+
+from . import RANKING, finish, make_run, mock_devices
+
+
+def _operations(arm: MockArm) -> list[str]:
+    return [
+        f"{operation}:{details['key']}" if details["key"] else operation
+        for operation, details in arm.calls
+    ]
+
+
+def test_falls_through_after_failed_validations_to_the_first_tool_that_works() -> None:
+    arm = MockArm(successful_tools=["foam_strip+stick"])
+    report = finish(make_run(devices=mock_devices(arm=arm)))
+
+    assert report.success and report.exit_code == 0
+    assert report.solution is not None and report.solution.rank == 3
+    assert [(a.rank, a.outcome) for a in report.attempts] == [
+        (1, "failed"),
+        (2, "failed"),
+        (3, "success"),
+    ]
+    # Each failed attempt was torn down before the next one was built; the success was not.
+    assert _operations(arm) == [
+        "pick:stick", "attach:sponge", "execute_action:sponge+stick", "release", "reset_workspace",
+        "pick:spoon", "execute_action:spoon", "release", "reset_workspace",
+        "pick:stick", "attach:foam_strip", "execute_action:foam_strip+stick",
+    ]  # fmt: skip
+    assert report.ranking_size == len(RANKING)
+    assert report.to_json()["solution"] == {
+        "kind": "construction",
+        "objects": ["foam_strip", "stick"],
+        "rank": 3,
+    }
+
+
+def test_falls_through_after_failed_builds() -> None:
+    arm = MockArm(successful_tools=["sponge+stick", "spoon", "foam_strip+stick"])
+    arm.script.add(
+        "attach",
+        key="sponge",
+        error=AttachmentImpossible(
+            part="sponge", handle="stick", attachment="pierce", detail="too thin"
+        ),
+    )
+    arm.script.add("pick", key="spoon", error=GraspFailed(target="spoon", detail="it slipped"))
+    report = finish(make_run(devices=mock_devices(arm=arm)))
+
+    assert report.success and report.solution is not None and report.solution.rank == 3
+    outcomes = [(a.rank, a.outcome) for a in report.attempts]
+    assert outcomes == [(1, "build_failed"), (2, "build_failed"), (3, "success")]
+    assert "too thin" in report.attempts[0].reason and "slipped" in report.attempts[1].reason
+    # A failed build is never validated, and is torn down.
+    assert "execute_action:sponge+stick" not in _operations(arm)
+    assert "execute_action:spoon" not in _operations(arm)
+    assert _operations(arm).count("reset_workspace") == 2
+
+
+def test_stops_at_max_attempts() -> None:
+    arm = MockArm(successful_tools=["sponge"])  # rank 4 would work, but only 2 may be tried
+    report = finish(make_run(devices=mock_devices(arm=arm), max_attempts=2))
+
+    assert not report.success and report.exit_code == 1
+    assert [a.rank for a in report.attempts] == [1, 2]
+    assert "max attempts 2" in report.end_reason
+    assert "execute_action:sponge" not in _operations(arm)
+
+
+def test_fails_cleanly_when_the_ranking_is_exhausted() -> None:
+    arm = MockArm()  # nothing works
+    report = finish(make_run(devices=mock_devices(arm=arm)))
+
+    assert not report.success and report.exit_code == 1 and report.fault is None
+    assert [a.rank for a in report.attempts] == [1, 2, 3, 4]
+    assert all(a.outcome == "failed" for a in report.attempts)
+    assert "exhausted" in report.end_reason and "4 candidates" in report.end_reason
+    assert report.solution is None and report.to_json()["solution"] is None
+    # The last failure was torn down too: the workspace is left as it was found.
+    assert _operations(arm)[-2:] == ["release", "reset_workspace"]
+    assert arm.stops == 0
+
+
+def test_infeasible_candidates_are_never_tried() -> None:
+    from . import FakeCandidate
+
+    ranking = (
+        FakeCandidate(kind="construction", objects=("sponge", "stick"), score=-math.inf),
+        FakeCandidate(kind="substitute", objects=("spoon",), score=0.9),
+    )
+    arm = MockArm(successful_tools=["spoon"])
+    report = finish(make_run(devices=mock_devices(arm=arm), ranking=ranking))
+
+    assert report.success and report.solution is not None and report.solution.rank == 2
+    assert [a.rank for a in report.attempts] == [2] and report.ranking_size == 1
+
+
+def test_an_arm_fault_stops_the_arm_and_ends_the_run() -> None:
+    arm = MockArm(successful_tools=["spoon"])
+    arm.script.add(
+        "attach", error=DeviceError(device="arm", operation="attach", detail="joint 4 over torque")
+    )
+    report = finish(make_run(devices=mock_devices(arm=arm)))
+
+    assert not report.success and report.exit_code == 3
+    assert report.fault is not None and "over torque" in report.fault.message
+    assert arm.stops == 1
+    # The attempt is in the record, failed; nothing after the fault was tried or torn down.
+    assert [(a.rank, a.outcome) for a in report.attempts] == [(1, "build_failed")]
+    assert "release" not in _operations(arm)
+
+
+def test_events_announce_each_attempt_in_order_even_within_one_tick() -> None:
+    arm = MockArm(successful_tools=["foam_strip+stick"])  # instant: 3 attempts in one tick
+    run = make_run(devices=mock_devices(arm=arm))
+    events = []
+    run.on_event = events.append
+    report = finish(run)
+
+    kinds = [(event.kind, getattr(event.data, "rank", None)) for event in events]
+    print(kinds)
+    assert kinds == [
+        ("ranking", None),
+        ("attempt_started", 1), ("attempt_ended", 1),
+        ("attempt_started", 2), ("attempt_ended", 2),
+        ("attempt_started", 3), ("attempt_ended", 3),
+    ]  # fmt: skip
+    assert report.success
