@@ -20,8 +20,8 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from drivers.arm.protocol import ActionOutcome, ArmState, AttachPoint, ObjectRef
-from drivers.errors import DeviceUnavailable
-from drivers.jobs import Clock, Job, JobScript
+from drivers.jobs import Clock, Job
+from drivers.mock_base import MockDevice
 from drivers.registry import SharedResources, check_settings
 
 
@@ -30,8 +30,10 @@ def tool_key(tool: Iterable[str]) -> str:
     return "+".join(tool)
 
 
-class MockArm:
+class MockArm(MockDevice):
     """An :class:`~drivers.arm.protocol.Arm` whose answers come from a script."""
+
+    kind = "arm"
 
     def __init__(
         self,
@@ -43,29 +45,14 @@ class MockArm:
         available: bool = True,
         clock: Clock = time.monotonic,
     ) -> None:
-        self._name = name
-        self._available = available
-        self.script = JobScript(delays=delays, default_delay=default_delay, clock=clock)
+        super().__init__(
+            name=name, delays=delays, default_delay=default_delay, available=available, clock=clock
+        )
         self.successful_tools = {
             tool if isinstance(tool, str) else tool_key(tool) for tool in successful_tools
         }
-        self.calls: list[tuple[str, dict[str, Any]]] = []
         self.stops = 0
-        self.connected = False
         self.holding: list[str] = []
-
-    @property
-    def name(self) -> str:
-        """The device's name in messages."""
-        return self._name
-
-    def connect(self) -> None:
-        """Connect (instant); DeviceUnavailable when built with ``available=False``."""
-        if not self._available:
-            raise DeviceUnavailable(
-                device=self._name, operation="connect", detail="the mock arm is set unavailable"
-            )
-        self.connected = True
 
     def state(self) -> ArmState:
         """Connected, moving when a job runs, and what was picked."""
@@ -139,10 +126,6 @@ class MockArm:
         self.stops += 1
         self.calls.append(("stop", {"key": None}))
         self.script.cancel_all()
-
-    def close(self) -> None:
-        """Disconnect."""
-        self.connected = False
 
 
 def create(settings: Mapping[str, Any], shared: SharedResources) -> MockArm:

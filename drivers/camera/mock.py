@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from drivers.camera.protocol import CameraFrame
-from drivers.errors import DeviceUnavailable
-from drivers.jobs import Clock, Job, JobScript
+from drivers.jobs import Clock, Job
+from drivers.mock_base import MockDevice
 from drivers.registry import SharedResources, check_settings
 from scorers.segmentation import CameraIntrinsics, RGBDFrame
 
@@ -33,8 +33,10 @@ def blank_frame() -> CameraFrame:
     return CameraFrame(rgbd=rgbd)
 
 
-class MockCamera:
+class MockCamera(MockDevice):
     """A :class:`~drivers.camera.protocol.Camera` whose answers come from a script."""
+
+    kind = "camera"
 
     def __init__(
         self,
@@ -46,25 +48,10 @@ class MockCamera:
         available: bool = True,
         clock: Clock = time.monotonic,
     ) -> None:
-        self._name = name
+        super().__init__(
+            name=name, delays=delays, default_delay=default_delay, available=available, clock=clock
+        )
         self._frame = frame
-        self._available = available
-        self.script = JobScript(delays=delays, default_delay=default_delay, clock=clock)
-        self.calls: list[tuple[str, dict[str, Any]]] = []
-        self.connected = False
-
-    @property
-    def name(self) -> str:
-        """The device's name in messages."""
-        return self._name
-
-    def connect(self) -> None:
-        """Connect (instant); DeviceUnavailable when built with ``available=False``."""
-        if not self._available:
-            raise DeviceUnavailable(
-                device=self._name, operation="connect", detail="the mock camera is set unavailable"
-            )
-        self.connected = True
 
     def capture(self) -> Job[CameraFrame]:
         """The given frame (or a blank one) after the "capture" delay."""
@@ -73,10 +60,6 @@ class MockCamera:
         return self.script.job(
             "capture", key=None, description=f"{self._name}: capture", value=frame
         )
-
-    def close(self) -> None:
-        """Disconnect."""
-        self.connected = False
 
 
 def create(settings: Mapping[str, Any], shared: SharedResources) -> MockCamera:

@@ -19,14 +19,16 @@ from typing import Any
 import numpy as np
 
 from drivers.arm.protocol import ObjectRef
-from drivers.errors import DeviceUnavailable
-from drivers.jobs import Clock, Job, JobScript
+from drivers.jobs import Clock, Job
+from drivers.mock_base import MockDevice
 from drivers.registry import SharedResources, check_settings
 from drivers.scio.protocol import SPECTRUM_LENGTH, ScioStatus, SpectrumReading
 
 
-class MockScio:
+class MockScio(MockDevice):
     """A :class:`~drivers.scio.protocol.Scio` whose answers come from a script."""
+
+    kind = "SCiO"
 
     def __init__(
         self,
@@ -39,28 +41,13 @@ class MockScio:
         available: bool = True,
         clock: Clock = time.monotonic,
     ) -> None:
-        self._name = name
-        self._available = available
+        super().__init__(
+            name=name, delays=delays, default_delay=default_delay, available=available, clock=clock
+        )
         self._spectra = {
             key: np.asarray(value, dtype=np.float64) for key, value in (spectra or {}).items()
         }
         self._needs_white_reference = needs_white_reference
-        self.script = JobScript(delays=delays, default_delay=default_delay, clock=clock)
-        self.calls: list[tuple[str, dict[str, Any]]] = []
-        self.connected = False
-
-    @property
-    def name(self) -> str:
-        """The device's name in messages."""
-        return self._name
-
-    def connect(self) -> None:
-        """Connect (instant); DeviceUnavailable when built with ``available=False``."""
-        if not self._available:
-            raise DeviceUnavailable(
-                device=self._name, operation="connect", detail="the mock SCiO is set unavailable"
-            )
-        self.connected = True
 
     def status(self) -> ScioStatus:
         """Connected, and whether the white reference is still due."""
@@ -95,10 +82,6 @@ class MockScio:
         return self.script.job(
             "scan", key=target.name, description=f"{self._name}: scan {target.name}", value=reading
         )
-
-    def close(self) -> None:
-        """Disconnect."""
-        self.connected = False
 
 
 def create(settings: Mapping[str, Any], shared: SharedResources) -> MockScio:
