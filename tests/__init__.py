@@ -1,0 +1,1 @@
+"""The test suite (a package, so tests/sim never shadows the real sim package)."""

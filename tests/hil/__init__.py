@@ -1,0 +1,1 @@
+"""Hardware-in-the-loop tests: drivers against fake devices on real ptys and sockets."""
