@@ -1,0 +1,242 @@
+"""The arm of a zenoh device node (docs/protocol.md): the "zenoh" arm backend.
+
+Every motion is a query to ``macgyver/<robot>/arm/cmd/<operation>`` answered when the
+motion ends; the job handle is completed by zenoh's callbacks, so a tick only looks at
+it. ``state()`` returns the state the node last published (``connected`` is false
+while the node's liveliness token is missing). ``stop()`` ends every waiting job at
+once and sends the stop command without waiting for it. A job fails with
+DeviceUnavailable as soon as the node's token goes away, with DeviceTimeout when the
+node does not answer within the operation's timeout, and with the typed error the node
+sent otherwise (AttachmentImpossible, GraspFailed, DeviceError, ...).
+
+Robot configuration::
+
+    [arm]
+    backend = "zenoh"
+    connect = "tcp/192.168.1.20:7447"   # or the run's --connect flag
+    robot = "panda"                     # default: the run's --robot (sim)
+    timeouts = { execute_action = 180 }
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping
+from typing import Any
+
+import zenoh
+
+from drivers.arm.protocol import ActionOutcome, ArmState, AttachPoint, ObjectRef
+from drivers.errors import JobCancelled
+from drivers.registry import SharedResources, check_settings
+from drivers.zenoh_common.codec import (
+    BulkArray,
+    DeviceKeys,
+    Reply,
+    Request,
+    arm_state_from_wire,
+    attach_points_to_wire,
+    object_ref_to_wire,
+    outcome_from_wire,
+)
+from drivers.zenoh_common.session import (
+    CONNECTION_SETTINGS,
+    DeviceLink,
+    RemoteJob,
+    client_session,
+    parse_timeouts,
+)
+
+#: Seconds each operation may take unless the configuration says otherwise.
+DEFAULT_TIMEOUTS: dict[str, float] = {
+    "move_home": 60.0,
+    "pick": 60.0,
+    "attach": 60.0,
+    "execute_action": 120.0,
+    "release": 30.0,
+    "reset_workspace": 60.0,
+}
+# Immediate commands (state, stop, cancel) and the connect handshake.
+_QUICK = 2.0
+
+
+def _no_value(_reply: Reply) -> None:
+    return None
+
+
+class ZenohArm:
+    """An :class:`~drivers.arm.protocol.Arm` served by a device node over zenoh."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        *,
+        robot: str = "sim",
+        name: str = "arm",
+        timeouts: Mapping[str, float] | None = None,
+        connect_timeout: float = 10.0,
+        reply_margin: float = 0.5,
+    ) -> None:
+        self._name = name
+        self.timeouts = {**DEFAULT_TIMEOUTS, **dict(timeouts or {})}
+        self.connect_timeout = connect_timeout
+        self._state_lock = threading.Lock()
+        self._state = ArmState(connected=False)
+        self.stops = 0
+        self.link = DeviceLink(
+            session,
+            DeviceKeys(robot=robot, device="arm"),
+            name=name,
+            reply_margin=reply_margin,
+            on_state=self._on_state,
+        )
+
+    @property
+    def name(self) -> str:
+        """The device's name in messages."""
+        return self._name
+
+    def _on_state(self, body: dict[str, Any]) -> None:
+        try:
+            state = arm_state_from_wire(body)
+        except ValueError:
+            return
+        with self._state_lock:
+            self._state = state
+
+    def connect(self) -> None:
+        """Wait for the node (up to ``connect_timeout``) and read its state; idempotent."""
+        self.link.connect(kind="arm", timeout=self.connect_timeout)
+        reply = self.link.call(Request(operation="state"), timeout=_QUICK)
+        self._on_state(dict(reply.result))
+
+    def state(self) -> ArmState:
+        """The state the node last published; not connected while its token is gone."""
+        with self._state_lock:
+            state = self._state
+        if self.link.alive:
+            return state
+        return ArmState(
+            connected=False,
+            moving=False,
+            holding=state.holding,
+            error=f"no device node holds {self.link.keys.alive}",
+        )
+
+    def _job(
+        self,
+        operation: str,
+        description: str,
+        *,
+        args: Mapping[str, Any] | None = None,
+        arrays: Mapping[str, BulkArray] | None = None,
+        decode: Any = _no_value,
+    ) -> RemoteJob[Any]:
+        request = Request(
+            operation=operation,
+            timeout_s=self.timeouts[operation],
+            args=dict(args or {}),
+            arrays=dict(arrays or {}),
+        )
+        return self.link.request(
+            request,
+            decode=decode,
+            description=f"{self._name}: {description}",
+            on_cancel=self._send_cancel,
+        )
+
+    def _send_cancel(self, job: RemoteJob[Any]) -> None:
+        self.link.send(
+            Request(
+                operation="cancel", timeout_s=_QUICK, args={"request_id": job.request.request_id}
+            )
+        )
+
+    def move_home(self) -> RemoteJob[None]:
+        """Move to the safe home configuration."""
+        return self._job("move_home", "move home")
+
+    def pick(self, *, target: ObjectRef) -> RemoteJob[None]:
+        """Grasp ``target`` (its points travel as a world-frame array)."""
+        body, arrays = object_ref_to_wire(target, slot="target")
+        return self._job("pick", f"pick {target.name}", args={"target": body}, arrays=arrays)
+
+    def attach(
+        self,
+        *,
+        part: ObjectRef,
+        handle: ObjectRef,
+        attachment: str,
+        points: tuple[AttachPoint, ...] = (),
+    ) -> RemoteJob[None]:
+        """Attach ``part`` to the held ``handle``."""
+        part_body, part_arrays = object_ref_to_wire(part, slot="part")
+        handle_body, handle_arrays = object_ref_to_wire(handle, slot="handle")
+        args = {
+            "part": part_body,
+            "handle": handle_body,
+            "attachment": attachment,
+            "points": attach_points_to_wire(points),
+        }
+        return self._job(
+            "attach",
+            f"attach {part.name} to {handle.name} ({attachment})",
+            args=args,
+            arrays={**part_arrays, **handle_arrays},
+        )
+
+    def execute_action(self, *, action: str, tool: tuple[str, ...]) -> RemoteJob[ActionOutcome]:
+        """Perform ``action`` with the held tool; the node judges the outcome."""
+        return self._job(
+            "execute_action",
+            f"{action} with {'+'.join(tool)}",
+            args={"action": action, "tool": list(tool)},
+            decode=lambda reply: outcome_from_wire(reply.result),
+        )
+
+    def release(self) -> RemoteJob[None]:
+        """Put down what is held."""
+        return self._job("release", "release")
+
+    def reset_workspace(self) -> RemoteJob[None]:
+        """Put every object back where it was before the attempt."""
+        return self._job("reset_workspace", "reset the workspace")
+
+    def stop(self) -> None:
+        """End every waiting job and send the stop command; never blocks, never raises."""
+        self.stops += 1
+        self.link.stop_requests += 1
+        self.link.fail_pending(
+            lambda job: JobCancelled(description=f"{self._name}: {job.request.operation} (stopped)")
+        )
+        self.link.send(Request(operation="stop", timeout_s=_QUICK))
+
+    def close(self) -> None:
+        """Stop following the node (the shared session stays open); idempotent."""
+        self.link.close()
+
+
+def create(settings: Mapping[str, Any], shared: SharedResources) -> ZenohArm:
+    """The registry's factory for the "zenoh" arm backend."""
+    checked = check_settings(
+        "arm",
+        "zenoh",
+        settings,
+        allowed=(
+            *CONNECTION_SETTINGS,
+            "robot",
+            "name",
+            "timeouts",
+            "connect_timeout",
+            "reply_margin",
+        ),
+    )
+    session, robot = client_session("arm", checked, shared)
+    return ZenohArm(
+        session,
+        robot=robot,
+        name=str(checked.get("name", "arm")),
+        timeouts=parse_timeouts("arm", checked.get("timeouts"), DEFAULT_TIMEOUTS),
+        connect_timeout=float(checked.get("connect_timeout", 10.0)),
+        reply_margin=float(checked.get("reply_margin", 0.5)),
+    )
