@@ -9,7 +9,7 @@ PIP := $(BIN)/python -m pip
 PIP_INSTALL := $(PIP) install --disable-pip-version-check -q -c constraints.txt
 RUN_ARGS ?= features ../shared/data/substitution/clouds --out runs/substitution_esf.csv
 
-.PHONY: run test lint format bench system-deps clean
+.PHONY: run test lint format bench system-deps system-deps-test clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,9 @@ $(VENV)/.installed-dev: pyproject.toml constraints.txt | $(BIN)/python
 
 system-deps:
 	@bash .ci/system-deps
+
+system-deps-test:
+	@bash .ci/system-deps test
 
 # Until the simulated job exists (issue 5), `make run` runs the most complete
 # end-to-end command the project has: ESF features of the 30 real objects.
@@ -41,7 +44,7 @@ format: $(VENV)/.installed-dev
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
-test: system-deps $(VENV)/.installed-dev lint
+test: system-deps-test $(VENV)/.installed-dev lint
 	$(BIN)/python -m pytest
 
 bench: system-deps $(VENV)/.installed

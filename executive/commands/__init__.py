@@ -23,6 +23,9 @@ COMMAND_MODULES: list[str] = [
     "executive.commands.features",
     "executive.commands.segment",
     "executive.commands.tree",
+    "executive.commands.monitor",
+    "executive.commands.replay",
+    "executive.commands.control",
 ]
 
 

@@ -13,6 +13,14 @@ the attempt in progress is recorded as failed. Then the :class:`RunReport` is ma
 
 Ticks never block (every device call is a job), so the loop sleeps ``tick_period``
 between ticks and measures each tick's duration (:class:`TickStats`).
+
+:meth:`Run.pause` (thread-safe, like :meth:`Run.abort`) holds the run at the next tick:
+the tree is not ticked while paused, so no behaviour starts a new device command and
+the arm stays still once a motion already under way has ended (the Arm protocol has no
+pause of a motion; a safe stop would cancel it and fail the attempt). :meth:`Run.resume`
+goes on ticking. Time spent paused does not count towards the run's ``timeout``; an
+abort while paused ends the run at once. The loop reports both as events ("paused",
+"resumed").
 """
 
 from __future__ import annotations
@@ -63,7 +71,7 @@ class RunEvent:
 
     ``kind``: "ranking" (data: the ranking), "attempt_started" (the candidate),
     "attempt_ended" (the Attempt), "warning" (the message), "fault" (the FaultRecord),
-    "abort" (the reason).
+    "abort" (the reason), "paused" and "resumed" (the reason given to pause/resume).
     """
 
     kind: str
@@ -228,6 +236,10 @@ class Run:
         self.on_event = on_event
         self._abort = threading.Event()
         self._abort_reason: str | None = None
+        self._pause = threading.Event()
+        self._pause_reason: str | None = None
+        self._resume_reason: str | None = None
+        self.paused_seconds = 0.0
         self.tick_durations: list[float] = []
 
     def abort(self, *, reason: str = "operator abort") -> None:
@@ -240,6 +252,23 @@ class Run:
     def aborted(self) -> bool:
         """True once an abort was asked for."""
         return self._abort.is_set()
+
+    def pause(self, *, reason: str = "operator pause") -> None:
+        """Hold the run at the next tick (see the module docstring); thread-safe, at once."""
+        if not self._pause.is_set():
+            self._pause_reason = reason
+            self._pause.set()
+
+    def resume(self, *, reason: str = "operator resume") -> None:
+        """Go on ticking after :meth:`pause`; thread-safe, returns at once."""
+        if self._pause.is_set():
+            self._resume_reason = reason
+            self._pause.clear()
+
+    @property
+    def paused(self) -> bool:
+        """True between :meth:`pause` and :meth:`resume`."""
+        return self._pause.is_set()
 
     def _on_sigint(self, signum: int, frame: FrameType | None) -> None:
         # A second Ctrl-C while the first is being handled falls back to the default.
@@ -277,7 +306,11 @@ class Run:
 
     def _tick_until_done(self, *, started: float, watcher: _EventWatcher) -> None:
         while not self.aborted:
-            if self.timeout is not None and time.monotonic() - started > self.timeout:
+            if self._pause.is_set():
+                self._hold()
+                continue
+            running_for = time.monotonic() - started - self.paused_seconds
+            if self.timeout is not None and running_for > self.timeout:
                 self.abort(reason=f"the run took longer than {self.timeout:.1f} s")
                 break
             begin = time.perf_counter()
@@ -291,6 +324,18 @@ class Run:
                 return
             # Sleep in small pieces so that an abort is seen promptly.
             self._abort.wait(timeout=self.tick_period)
+
+    def _hold(self) -> None:
+        """Do not tick while paused; return on resume or abort."""
+        held_since = time.monotonic()
+        if self.on_event is not None:
+            self.on_event(RunEvent(kind="paused", data=self._pause_reason))
+        # Polled rather than woken: a pause lasts seconds, 20 ms is prompt enough.
+        while self._pause.is_set() and not self.aborted:
+            self._abort.wait(timeout=0.02)
+        self.paused_seconds += time.monotonic() - held_since
+        if not self.aborted and self.on_event is not None:
+            self.on_event(RunEvent(kind="resumed", data=self._resume_reason))
 
     def _safe_stop(self) -> None:
         """Stop the arm, then preempt the tree (cancelling every running job)."""

@@ -1,0 +1,64 @@
+"""``executive control {pause,resume,abort}``: steer a running executive.
+
+Sends the control to ``macgyver/<robot>/executive/control`` (by default over
+``tcp/127.0.0.1:7448``, where ``executive run`` listens) and prints the executive's
+acknowledgement. pause holds the tree at its next tick, resume goes on, abort stops
+the arm safely and ends the run. Each control is recorded by the executive with its
+source (``--source``, default user@host pid). Exit code 3 when no executive answers.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from drivers.zenoh_common.session import add_zenoh_flags, open_session, options_from_args
+from executive.monitoring.control import COMMANDS, default_source, send_control
+from executive.monitoring.publisher import MONITOR_ENDPOINT
+from executive.output import Output
+from scorers.errors import ConfigError
+
+NAME = "control"
+HELP = "pause, resume or abort a running executive"
+EXAMPLES = [
+    "executive control pause",
+    "executive control resume --robot panda --connect tcp/192.168.1.20:7448",
+    "executive control abort --json",
+]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``executive control``."""
+    parser.add_argument("command", choices=COMMANDS, help="what to do")
+    parser.add_argument(
+        "--source", default=None, help="who asks, for the record (default user@host)"
+    )
+    parser.add_argument(
+        "--timeout", type=float, default=3.0, help="seconds to wait for the answer (default 3)"
+    )
+    add_zenoh_flags(parser)
+
+
+def run(args: argparse.Namespace, out: Output) -> int:
+    """Send the control and print the answer."""
+    options = options_from_args(args, default_connect=(MONITOR_ENDPOINT,))
+    session = open_session(options)
+    try:
+        try:
+            answer = send_control(
+                session,
+                robot=options.robot,
+                command=args.command,
+                source=args.source or default_source(),
+                timeout=args.timeout,
+            )
+        except ValueError as error:
+            raise ConfigError(str(error)) from error
+    finally:
+        session.close()
+    if out.json_mode:
+        out.json(answer)
+    else:
+        out.print(
+            f"{options.robot}: {answer['message']} (run {answer['run_id']}, {answer['state']})"
+        )
+    return 0
