@@ -9,15 +9,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from synthetic_frames import (
-    Box,
-    Cylinder,
-    Scene,
-    SyntheticFrame,
-    gap_scene,
-    render,
-    tabletop_scene,
-)
 
 from executive.commands import segment as command
 from executive.output import Output
@@ -31,6 +22,15 @@ from scorers.segmentation import (
     frame_to_points,
     segment_frame,
     segment_points,
+)
+from tests.synthetic_frames import (
+    Box,
+    Cylinder,
+    Scene,
+    SyntheticFrame,
+    gap_scene,
+    render,
+    tabletop_scene,
 )
 
 PARAMS = SegmentationParams()
