@@ -20,6 +20,9 @@ from types import ModuleType
 
 # Order is the order shown in `executive --help`.
 COMMAND_MODULES: list[str] = [
+    "executive.commands.material",
+    "executive.commands.rank",
+    "executive.commands.train",
     "executive.commands.features",
     "executive.commands.segment",
     "executive.commands.tree",

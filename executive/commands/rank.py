@@ -1,0 +1,191 @@
+"""``executive rank``: rank every substitute and construction for an action, offline.
+
+Reads a folder of ``NAME.ply`` clouds, a SCiO Lab export whose object names match
+the clouds, and optionally a capabilities JSON, then prints the top of the ranking
+(or, with ``--json``, every candidate).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from rich.table import Table
+
+from executive.output import Output
+from scorers.actions import ACTIONS, check_action
+from scorers.arbitration import Strategy
+from scorers.attachment import NO_CAPABILITIES, load_capabilities
+from scorers.errors import ConfigError, InputError
+from scorers.io.ply import read_points
+from scorers.io.scio import read_scio_csv
+from scorers.ranking import Candidate, Mode, ObservedObject, ScoringModels, rank_candidates
+
+NAME = "rank"
+HELP = "rank substitutes and constructions for an action from clouds, spectra and capabilities"
+EXAMPLES = [
+    "executive rank --action hit --objects scene/ --scio scene/scans.csv",
+    "executive rank --action scoop --objects scene/ --scio scans.csv "
+    "--capabilities caps.json --top 5",
+    "executive rank --action hit --objects scene/ --mode construction --json",
+]
+DEFAULT_CAPABILITIES = "capabilities.json"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--action", required=True, help=f"one of: {', '.join(ACTIONS)}")
+    parser.add_argument(
+        "--objects", required=True, type=Path, help="folder with one NAME.ply per object"
+    )
+    parser.add_argument(
+        "--scio",
+        type=Path,
+        help="SCiO Lab CSV export with a scan of every object (default: the one .csv in DIR)",
+    )
+    parser.add_argument(
+        "--capabilities",
+        type=Path,
+        help=f"capabilities JSON (default: DIR/{DEFAULT_CAPABILITIES} if present, else none)",
+    )
+    parser.add_argument(
+        "--mode", default=Mode.MACGYVER.value, choices=[mode.value for mode in Mode]
+    )
+    parser.add_argument(
+        "--strategy",
+        default=Strategy.DIRECT.value,
+        choices=[strategy.value for strategy in Strategy],
+        help="arbitration: direct (Psi_obj), rule (Psi_rule), substitution (Psi_subs)",
+    )
+    parser.add_argument("--top", type=int, default=10, help="rows of the table (default 10)")
+    parser.add_argument("--seed", type=int, default=0, help="ESF sampling seed (default 0)")
+
+
+def load_models(seed: int) -> ScoringModels:
+    """The shipped models (a function so tests can substitute fakes)."""
+    return ScoringModels.load(esf_seed=seed)
+
+
+def run(args: argparse.Namespace, out: Output) -> int:
+    action = check_action(args.action)
+    if args.top < 1:
+        raise ConfigError(f"--top must be at least 1, got {args.top}")
+    objects = read_scene(args.objects, args.scio, args.capabilities, out)
+    models = load_models(args.seed)
+    features = {
+        obj.name: models.features(obj.points)
+        for obj in out.track(objects, total=len(objects), label="ESF")
+    }
+    out.info(f"ranking {len(objects)} objects for '{action}' ({args.mode}, {args.strategy})")
+    ranking = rank_candidates(
+        action,
+        objects,
+        mode=args.mode,
+        strategy=args.strategy,
+        models=models,
+        seed=args.seed,
+        features=features,
+    )
+    if out.json_mode:
+        out.json(ranking_json(action, args.mode, args.strategy, len(objects), ranking))
+    else:
+        out.print(ranking_table(action, ranking, args.top))
+    return 0
+
+
+def read_scene(
+    folder: Path, scio: Path | None, capabilities: Path | None, out: Output
+) -> list[ObservedObject]:
+    """The objects of a scene folder, each with its spectra and capabilities."""
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder")
+    clouds = sorted(folder.glob("*.ply"))
+    if not clouds:
+        raise InputError(f"{folder}: no .ply clouds")
+    names = [path.stem for path in clouds]
+    export = read_scio_csv(scio if scio is not None else _default_scio(folder))
+    scans = export.by_object()
+    for name, path in zip(names, clouds, strict=True):
+        if name not in scans:
+            raise InputError(
+                f"object '{name}' ({path}) has no spectrum in {export.path} "
+                f"(objects there: {', '.join(sorted(scans))})"
+            )
+    unused = sorted(set(scans) - set(names))
+    if unused:
+        out.warn(f"{export.path}: scans of objects with no cloud ignored: {', '.join(unused)}")
+    if capabilities is None and (folder / DEFAULT_CAPABILITIES).is_file():
+        capabilities = folder / DEFAULT_CAPABILITIES
+    table = {} if capabilities is None else load_capabilities(capabilities, objects=names)
+    return [
+        ObservedObject(
+            name=name,
+            points=read_points(path),
+            spectra=[scan.spectrum for scan in scans[name]],
+            capabilities=table.get(name, NO_CAPABILITIES),
+        )
+        for name, path in zip(names, clouds, strict=True)
+    ]
+
+
+def _default_scio(folder: Path) -> Path:
+    exports = sorted(folder.glob("*.csv"))
+    if len(exports) != 1:
+        found = ", ".join(path.name for path in exports) or "none"
+        raise ConfigError(
+            f"give --scio FILE.csv: {folder} must hold exactly one .csv to use by default "
+            f"(found {found})"
+        )
+    return exports[0]
+
+
+def ranking_json(
+    action: str, mode: str, strategy: str, n_objects: int, ranking: list[Candidate]
+) -> dict[str, Any]:
+    """The ``--json`` document: every candidate, best first."""
+    return {
+        "action": action,
+        "mode": mode,
+        "strategy": strategy,
+        "n_objects": n_objects,
+        "n_candidates": len(ranking),
+        "ranking": [candidate.to_json(rank) for rank, candidate in enumerate(ranking, 1)],
+    }
+
+
+def ranking_table(action: str, ranking: list[Candidate], top: int) -> Table:
+    """A rich table of the best ``top`` candidates."""
+    feasible = sum(candidate.feasible for candidate in ranking)
+    table = Table(
+        title=f"'{action}': top {min(top, len(ranking))} of {len(ranking)} candidates "
+        f"({feasible} feasible)"
+    )
+    table.add_column("#", justify="right", no_wrap=True)
+    table.add_column("kind", no_wrap=True)
+    table.add_column("objects (part + handle)", min_width=20, overflow="fold")
+    for column in ("score", "shape", "mat.", "attach"):
+        table.add_column(column, justify="right", no_wrap=True)
+    table.add_column("type", no_wrap=True)
+    for rank, candidate in enumerate(ranking[:top], 1):
+        kind_type = candidate.attachment_type
+        table.add_row(
+            str(rank),
+            candidate.kind,
+            " + ".join(candidate.objects),
+            _number(candidate.score),
+            _number(candidate.terms.get("shape")),
+            _number(candidate.terms.get("material")),
+            _number(candidate.terms.get("attachment")),
+            "-"
+            if kind_type is None
+            else (kind_type if isinstance(kind_type, str) else "+".join(kind_type)),
+        )
+    return table
+
+
+def _number(value: float | None) -> str:
+    if value is None:
+        return "-"
+    if value == float("-inf"):
+        return "-inf"
+    return f"{value:.3f}"

@@ -1,0 +1,118 @@
+"""``executive train``: train the learned scorers from the shared data, CPU only.
+
+Each model is written as ``NAME.pt`` (weights) and ``NAME.json`` (model card: data
+files and their sha256, seed, hyper-parameters, validation metrics) into ``--out``,
+by default the package's shipped location ``scorers/models/``.  Training is seeded
+and single-threaded per network, so the same seed and data give the same weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import time
+from pathlib import Path
+
+from executive.output import Output
+from scorers.errors import ConfigError
+from scorers.io.datadir import require_data
+from scorers.modelio import MODELS_DIR, clear_cache
+from scorers.nets import configure_torch
+
+NAME = "train"
+HELP = "train the material, pierceability and shape scorers and write weights + model cards"
+EXAMPLES = [
+    "executive train material",
+    "executive train all --seed 0",
+    "executive train pierce --data ../shared/data --out /tmp/models",
+    "executive train material --smm50 smm50.pkl --out /tmp/models",
+]
+TARGETS = ("material", "pierce", "shape", "all")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``executive train``."""
+    parser.add_argument("target", choices=TARGETS, help="which model(s) to train")
+    parser.add_argument(
+        "--data", type=Path, default=None, metavar="DIR",
+        help="data folder (default: $MACGYVER_DATA or ../shared/data)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--out", type=Path, default=None, metavar="DIR",
+        help=f"where to write weights and cards (default: {MODELS_DIR})",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
+    parser.add_argument(
+        "--smm50", type=Path, default=None, metavar="PICKLE",
+        help="also train material/pierce on an SMM50 pickle [X, y, objects, wavelengths]",
+    )  # fmt: skip
+    parser.add_argument(
+        "--no-validation", action="store_true",
+        help="skip the held-out validation of material/pierce (faster; cards get no metrics)",
+    )  # fmt: skip
+
+
+def _train_material(data: Path, out_dir: Path, seed: int, progress, args) -> dict:
+    from scorers.training.material import train_material
+
+    return train_material(
+        data, out_dir, seed, progress, smm50=args.smm50, validate=not args.no_validation
+    )
+
+
+def _train_pierce(data: Path, out_dir: Path, seed: int, progress, args) -> dict:
+    from scorers.training.pierce import train_pierce
+
+    return train_pierce(
+        data, out_dir, seed, progress, smm50=args.smm50, validate=not args.no_validation
+    )
+
+
+def _train_shape(data: Path, out_dir: Path, seed: int, progress, args) -> dict:
+    try:
+        module = importlib.import_module("scorers.training.shape")
+    except ModuleNotFoundError as exc:
+        if exc.name != "scorers.training.shape":
+            raise
+        raise ConfigError("shape training is not available yet (scorers.training.shape)") from None
+    train_shape = getattr(module, "train_shape", None)
+    if train_shape is None:
+        raise ConfigError("shape training is not available yet (no train_shape)")
+    return train_shape(data, out_dir, seed, progress)
+
+
+TRAINERS = {"material": _train_material, "pierce": _train_pierce, "shape": _train_shape}
+
+
+def run(args: argparse.Namespace, out: Output) -> int:
+    """Train the chosen model(s) one after the other; report where each went."""
+    data = require_data("", args.data)
+    out_dir = args.out if args.out is not None else MODELS_DIR
+    out_dir.mkdir(parents=True, exist_ok=True)
+    configure_torch()
+    targets = ("material", "pierce", "shape") if args.target == "all" else (args.target,)
+    summary = {}
+    for target in targets:
+        started = time.monotonic()
+        out.info(f"training {target} (seed {args.seed}) from {data}")
+        card = TRAINERS[target](data, out_dir, args.seed, out.track, args)
+        seconds = time.monotonic() - started
+        summary[target] = {"seconds": round(seconds, 1), "card": card}
+        out.print(f"{target}: wrote {out_dir} in {seconds:.0f} s; {_headline(target, card)}")
+    clear_cache()
+    if out.json_mode:
+        out.json({"out": str(out_dir), "seed": args.seed, "models": summary})
+    return 0
+
+
+def _headline(target: str, card: dict) -> str:
+    """One line of validation figures from a card."""
+    validation = card.get("validation") or {}
+    if target == "material" and validation:
+        return (
+            f"material accuracy {validation['material_accuracy']:.1%}, "
+            f"phi_mat accuracy {validation['phi_mat_accuracy']:.1%} ({validation['scheme']})"
+        )
+    if target == "pierce" and validation:
+        return f"pierceability accuracy {validation['accuracy']:.1%} ({validation['scheme']})"
+    return "see the model card" if isinstance(card, dict) else ""

@@ -1,0 +1,292 @@
+"""Attachment scoring phi_att (the paper's Algorithm 2) and object capabilities.
+
+For a construction ``(action_part, handle)`` aligned to a canonical tool
+(:mod:`scorers.alignment`):
+
+1. The target attachment point P is the centroid of the closest points between the
+   aligned parts (the midpoints of the closest point pairs).
+2. Each attachment type the objects allow offers attachment points A:
+
+   - pierce: the handle pierces and the action part is pierceable (spectrum). The
+     handle goes in exactly at P, so A = P, with a penalty alpha = 0.5 because
+     piercing damages the part and holds less well;
+   - grasp: the handle grasps (pliers, tongs). A is the grasp cluster centre on the
+     action part nearest to P (:mod:`scorers.grasps`); alpha = 0;
+   - magnetic: both objects carry magnets, at known points of their own cloud or
+     "anywhere" on their surface. A is each object's magnet nearest to P; alpha = 0.
+
+3. The raw cost of a type is ``alpha + sum ||P - A||`` over the objects' points; the
+   candidate keeps its cheapest type. No type possible means infeasible.
+4. ``phi_att = -raw / gamma`` with gamma the largest raw cost among the candidate
+   set, so phi_att is in [-1, 0]; infeasible candidates get -inf.
+
+A construction of m > 2 parts is a chain (action part, handle, further handle
+parts): each consecutive pair is a joint scored as above, with the part further
+from the head acting as the handle, and the raw costs add up.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from scorers.alignment import PartPose
+from scorers.errors import InputError
+
+
+class AttachmentType(str, Enum):
+    """How two parts are joined."""
+
+    PIERCE = "pierce"
+    GRASP = "grasp"
+    MAGNETIC = "magnetic"
+
+
+ALPHA = {AttachmentType.PIERCE: 0.5, AttachmentType.GRASP: 0.0, AttachmentType.MAGNETIC: 0.0}
+PIERCEABLE_THRESHOLD = 0.5
+# Point pairs within this distance of the closest pair count as "the closest points".
+CLOSEST_TOLERANCE = 0.005
+ANYWHERE = "anywhere"
+_CAPABILITY_KEYS = ("pierces", "grasps", "magnets")
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """What an object can do to be joined: pierce, grasp, carry magnets.
+
+    ``magnets`` is None (no magnets), ``"anywhere"`` or an (k, 3) array of points in
+    the object's own cloud frame.
+    """
+
+    pierces: bool = False
+    grasps: bool = False
+    magnets: str | np.ndarray | None = None
+
+    @property
+    def has_magnets(self) -> bool:
+        return self.magnets is not None
+
+
+NO_CAPABILITIES = Capabilities()
+
+
+def parse_capabilities(
+    data: Any, *, source: str = "capabilities", objects: Collection[str] | None = None
+) -> dict[str, Capabilities]:
+    """Capabilities per object from parsed JSON; InputError names what is wrong.
+
+    ``objects``, when given, are the scene's object names: naming another is an error.
+    """
+    if not isinstance(data, Mapping):
+        raise InputError(f"{source}: expected a JSON object mapping names to capabilities")
+    known = None if objects is None else set(objects)
+    parsed: dict[str, Capabilities] = {}
+    for name, entry in data.items():
+        if known is not None and name not in known:
+            raise InputError(
+                f"{source}: names object '{name}', which is not in the scene "
+                f"(objects: {', '.join(sorted(known)) or 'none'})"
+            )
+        parsed[name] = _parse_entry(entry, f"{source}: object '{name}'")
+    return parsed
+
+
+def load_capabilities(
+    path: str | os.PathLike[str], *, objects: Collection[str] | None = None
+) -> dict[str, Capabilities]:
+    """Read a capabilities JSON file (see :func:`parse_capabilities`)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such capabilities file")
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not valid JSON ({exc})") from None
+    return parse_capabilities(data, source=str(path), objects=objects)
+
+
+def _parse_entry(entry: Any, where: str) -> Capabilities:
+    if not isinstance(entry, Mapping):
+        raise InputError(f'{where}: expected an object like {{"grasps": true}}, got {entry!r}')
+    unknown = sorted(set(entry) - set(_CAPABILITY_KEYS))
+    if unknown:
+        raise InputError(
+            f"{where}: unknown capability {', '.join(map(repr, unknown))} "
+            f"(known: {', '.join(_CAPABILITY_KEYS)})"
+        )
+    flags = {}
+    for key in ("pierces", "grasps"):
+        value = entry.get(key, False)
+        if not isinstance(value, bool):
+            raise InputError(f"{where}: '{key}' must be true or false, got {value!r}")
+        flags[key] = value
+    return Capabilities(**flags, magnets=_parse_magnets(entry.get("magnets"), where))
+
+
+def _parse_magnets(value: Any, where: str) -> str | np.ndarray | None:
+    if value is None or value is False:
+        return None
+    if value == ANYWHERE:
+        return ANYWHERE
+    message = f"{where}: 'magnets' must be \"anywhere\" or a list of [x, y, z] points"
+    if not isinstance(value, list) or not value:
+        raise InputError(f"{message}, got {value!r}")
+    for point in value:
+        numeric = isinstance(point, list) and all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in point
+        )
+        if not numeric or len(point) != 3 or not all(math.isfinite(v) for v in point):
+            raise InputError(f"{message}, got the point {point!r}")
+    return np.asarray(value, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class PartGeometry:
+    """What the attachment score needs to know about one object.
+
+    ``points`` is (a subsample of) its cloud in its own frame; ``grasp_points`` the
+    centres of its grasp clusters (own frame), None when nobody can grasp it.
+    """
+
+    name: str
+    points: np.ndarray
+    capabilities: Capabilities = NO_CAPABILITIES
+    pierceable: bool = False
+    grasp_points: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class AttachmentPoint:
+    """Where on an object (own cloud frame) a joint is made."""
+
+    object: str
+    point: np.ndarray
+
+    def to_json(self) -> dict[str, Any]:
+        return {"object": self.object, "point": [round(float(v), 5) for v in self.point]}
+
+
+@dataclass(frozen=True)
+class Attachment:
+    """The cheapest way to join a construction's parts, or why it cannot be joined.
+
+    ``types`` has one entry per joint (one for two parts); ``targets`` holds the
+    target points P in the tool frame; ``raw`` is ``sum(alpha + sum ||P - A||)``,
+    infinite when some joint is impossible.
+    """
+
+    types: tuple[AttachmentType, ...]
+    raw: float
+    targets: np.ndarray
+    points: tuple[AttachmentPoint, ...] = field(default_factory=tuple)
+
+    @property
+    def feasible(self) -> bool:
+        return math.isfinite(self.raw)
+
+
+@dataclass(frozen=True)
+class _JointOption:
+    type: AttachmentType
+    raw: float
+    points: tuple[AttachmentPoint, ...]
+
+
+class AlignedPart:
+    """A part placed in the tool frame, with a k-d tree for closest-point queries."""
+
+    def __init__(self, geometry: PartGeometry, pose: PartPose) -> None:
+        self.geometry = geometry
+        self.pose = pose
+        self.cloud = pose.to_tool(geometry.points)
+        self._tree: cKDTree | None = None
+
+    @property
+    def tree(self) -> cKDTree:
+        if self._tree is None:
+            self._tree = cKDTree(self.cloud)
+        return self._tree
+
+    def nearest_surface(self, target: np.ndarray) -> np.ndarray:
+        return self.cloud[self.tree.query(target)[1]]
+
+    def own(self, point: np.ndarray) -> AttachmentPoint:
+        return AttachmentPoint(self.geometry.name, self.pose.to_own(point[None, :])[0])
+
+
+def target_point(near: AlignedPart, far: AlignedPart) -> np.ndarray:
+    """P: the centroid of the closest point pairs between two aligned parts."""
+    distances, index = near.tree.query(far.cloud)
+    closest = distances <= distances.min() + CLOSEST_TOLERANCE
+    return 0.5 * (far.cloud[closest] + near.cloud[index[closest]]).mean(axis=0)
+
+
+def joint_options(near: AlignedPart, far: AlignedPart, target: np.ndarray) -> list[_JointOption]:
+    """Every way ``far`` (the handle side) can be joined to ``near`` at ``target``."""
+    options = []
+    handle, part = far.geometry, near.geometry
+    if handle.capabilities.pierces and part.pierceable:
+        points = (near.own(target), far.own(target))
+        options.append(_JointOption(AttachmentType.PIERCE, ALPHA[AttachmentType.PIERCE], points))
+    if handle.capabilities.grasps and part.grasp_points is not None and len(part.grasp_points):
+        grasps = near.pose.to_tool(part.grasp_points)
+        held = grasps[np.argmin(np.linalg.norm(grasps - target, axis=1))]
+        raw = ALPHA[AttachmentType.GRASP] + float(np.linalg.norm(target - held))
+        options.append(_JointOption(AttachmentType.GRASP, raw, (near.own(held), far.own(target))))
+    if handle.capabilities.has_magnets and part.capabilities.has_magnets:
+        on_part, on_handle = _nearest_magnet(near, target), _nearest_magnet(far, target)
+        raw = ALPHA[AttachmentType.MAGNETIC] + float(
+            np.linalg.norm(target - on_part) + np.linalg.norm(target - on_handle)
+        )
+        points = (near.own(on_part), far.own(on_handle))
+        options.append(_JointOption(AttachmentType.MAGNETIC, raw, points))
+    return options
+
+
+def _nearest_magnet(part: AlignedPart, target: np.ndarray) -> np.ndarray:
+    magnets = part.geometry.capabilities.magnets
+    if isinstance(magnets, str):  # "anywhere": the surface point nearest the target
+        return part.nearest_surface(target)
+    placed = part.pose.to_tool(magnets)
+    return placed[np.argmin(np.linalg.norm(placed - target, axis=1))]
+
+
+def attach(parts: list[AlignedPart]) -> Attachment:
+    """Algorithm 2 for one construction: its cheapest attachment, joint by joint."""
+    types, points, targets, raw = [], [], [], 0.0
+    for near, far in zip(parts[:-1], parts[1:], strict=True):
+        target = target_point(near, far)
+        targets.append(target)
+        options = joint_options(near, far, target)
+        if not options:
+            return Attachment(types=(), raw=math.inf, targets=np.stack(targets))
+        best = min(options, key=lambda option: option.raw)
+        types.append(best.type)
+        points.extend(best.points)
+        raw += best.raw
+    return Attachment(types=tuple(types), raw=raw, targets=np.stack(targets), points=tuple(points))
+
+
+def phi_att(raw: np.ndarray) -> np.ndarray:
+    """Normalise raw costs over the candidate set: -raw / max(raw) in [-1, 0], inf -> -inf.
+
+    When every feasible cost is zero (magnets exactly at the targets) all get 0.
+    """
+    raw = np.asarray(raw, dtype=np.float64)
+    if np.isnan(raw).any() or (raw < 0).any():
+        raise InputError("attachment costs must be non-negative numbers")
+    feasible = np.isfinite(raw)
+    scores = np.full(raw.shape, -np.inf)
+    if feasible.any():
+        gamma = raw[feasible].max()
+        scores[feasible] = 0.0 if gamma == 0 else -raw[feasible] / gamma
+    return scores + 0.0  # turns -0.0 into 0.0

@@ -1,0 +1,491 @@
+"""One ranking of every substitute and construction for an action.
+
+The search space is the n objects as substitutes plus the nPm ordered m-tuples
+(action part, handle, ...) as constructions (m = 2 in the paper). Everything a
+network computes is computed in batches: ESF, the material, pierceability and
+part-shape networks run once over all objects, and the joint shape network once
+over all composite clouds; candidate scores are then gathered by index. Only the
+geometry of attachment (closest points between aligned parts) is per candidate.
+
+The models are passed in through the Protocols below so tests can use small fakes;
+:meth:`ScoringModels.load` wires the shipped ones.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Protocol
+
+import numpy as np
+
+from scorers.actions import check_action
+from scorers.alignment import CanonicalTool, handle_pose, head_pose
+from scorers.arbitration import Strategy, arbitrate
+from scorers.attachment import (
+    NO_CAPABILITIES,
+    PIERCEABLE_THRESHOLD,
+    AlignedPart,
+    Attachment,
+    AttachmentPoint,
+    Capabilities,
+    PartGeometry,
+    attach,
+    parse_capabilities,
+    phi_att,
+)
+from scorers.errors import ConfigError, InputError
+from scorers.grasps import grasp_points
+from scorers.objectives import phi_cons, phi_cons_joint, phi_shape_independent, phi_subs
+
+N_WAVELENGTHS = 331
+# Attachment geometry works on at most this many points per object (seeded subsample).
+GEOMETRY_POINTS = 1024
+
+
+class MaterialScorer(Protocol):
+    def phi_mat(self, spectra: np.ndarray, action: str) -> np.ndarray: ...
+
+
+class PierceScorer(Protocol):
+    def probability(self, spectra: np.ndarray) -> np.ndarray: ...
+
+
+class JointShapeScorer(Protocol):
+    def phi_shape(self, esf: np.ndarray, action: str) -> np.ndarray: ...
+
+
+class PartShapeScorer(Protocol):
+    def p_part(self, esf: np.ndarray, action: str) -> np.ndarray: ...
+
+    def p_handle(self, esf: np.ndarray) -> np.ndarray: ...
+
+
+FeatureFunction = Callable[[np.ndarray], np.ndarray]
+CanonicalToolFunction = Callable[[str], CanonicalTool]
+
+
+@dataclass
+class ScoringModels:
+    """Everything :func:`rank_candidates` needs besides the observations."""
+
+    material: MaterialScorer
+    pierce: PierceScorer
+    joint_shape: JointShapeScorer
+    part_shape: PartShapeScorer
+    canonical_tool: CanonicalToolFunction
+    features: FeatureFunction
+
+    @classmethod
+    def load(cls, *, esf_seed: int = 0) -> ScoringModels:
+        """The shipped models, ESF with a fixed seed, canonical tools from the shape data."""
+        from scorers import esf as esf_module
+        from scorers import shape
+        from scorers.material import MaterialModel
+        from scorers.pierce import PierceModel
+
+        def canonical(action: str) -> CanonicalTool:
+            record = shape.canonical_tool_record(action)
+            return CanonicalTool.from_cloud(record.points, action=action, head_mask=record.head)
+
+        return cls(
+            material=MaterialModel.load(),
+            pierce=PierceModel.load(),
+            joint_shape=shape.JointShapeModel.load(),
+            part_shape=shape.PartShapeModel.load(),
+            canonical_tool=canonical,
+            features=lambda points: esf_module.esf(points, seed=esf_seed),
+        )
+
+
+class Mode(str, Enum):
+    """Which kinds of candidates a ranking holds."""
+
+    MACGYVER = "macgyver"
+    CONSTRUCTION = "construction"
+    SUBSTITUTION = "substitution"
+
+    @classmethod
+    def parse(cls, name: str | Mode) -> Mode:
+        try:
+            return cls(name)
+        except ValueError:
+            known = ", ".join(mode.value for mode in cls)
+            raise ConfigError(f"unknown mode '{name}' (known: {known})") from None
+
+
+@dataclass(frozen=True)
+class ObservedObject:
+    """One object on the table: its cloud, its SCiO scans and its capabilities."""
+
+    name: str
+    points: np.ndarray
+    spectra: np.ndarray
+    capabilities: Capabilities = NO_CAPABILITIES
+
+    def __post_init__(self) -> None:
+        points = np.asarray(self.points, dtype=np.float64)
+        spectra = np.asarray(self.spectra, dtype=np.float64)
+        if spectra.ndim == 1:
+            spectra = spectra[None, :]
+        if points.ndim != 2 or points.shape[1] != 3 or len(points) < 3:
+            raise InputError(
+                f"object '{self.name}': points must be (N >= 3, 3), got {points.shape}"
+            )
+        if spectra.ndim != 2 or spectra.shape[1] != N_WAVELENGTHS or len(spectra) == 0:
+            raise InputError(
+                f"object '{self.name}': spectra must be (k >= 1, {N_WAVELENGTHS}), "
+                f"got {spectra.shape}"
+            )
+        if not np.isfinite(spectra).all():
+            raise InputError(f"object '{self.name}': a spectrum contains NaN or infinite values")
+        capabilities = self.capabilities
+        if isinstance(capabilities, Mapping):
+            parsed = parse_capabilities({self.name: capabilities}, source="capabilities")
+            capabilities = parsed[self.name]
+        object.__setattr__(self, "points", points)
+        object.__setattr__(self, "spectra", spectra)
+        object.__setattr__(self, "capabilities", capabilities)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A ranked way of doing the action.
+
+    ``objects`` is ``(object,)`` for a substitute and ``(action_part, handle, ...)``
+    for a construction. ``score`` is the arbitration score (-inf: not to be tried),
+    ``objective`` the Phi it came from, ``terms`` the objective's parts (None when
+    not applicable or infinite).
+    """
+
+    kind: str
+    objects: tuple[str, ...]
+    score: float
+    objective: float
+    terms: dict[str, float | None]
+    attachment_type: str | tuple[str, ...] | None = None
+    attachment_points: tuple[AttachmentPoint, ...] = field(default_factory=tuple)
+    feasible: bool = True
+
+    def to_json(self, rank: int) -> dict[str, Any]:
+        """The JSON record of ``executive rank`` (no NaN or inf: those become null)."""
+        return {
+            "rank": rank,
+            "kind": self.kind,
+            "objects": list(self.objects),
+            "score": _finite_or_none(self.score),
+            "terms": {name: _finite_or_none(value) for name, value in self.terms.items()},
+            "attachment_type": (
+                list(self.attachment_type)
+                if isinstance(self.attachment_type, tuple)
+                else self.attachment_type
+            ),
+            "attachment_points": [point.to_json() for point in self.attachment_points],
+            "feasible": self.feasible,
+        }
+
+
+@dataclass(frozen=True)
+class ObjectScores:
+    """Per-object network outputs, one batch each (rows follow the objects' order)."""
+
+    esf: np.ndarray
+    phi_shape: np.ndarray
+    phi_mat: np.ndarray
+    p_part: np.ndarray | None = None
+    p_handle: np.ndarray | None = None
+    pierceable: np.ndarray | None = None
+
+
+def object_features(
+    objects: Sequence[ObservedObject],
+    models: ScoringModels,
+    precomputed: Mapping[str, np.ndarray] | None = None,
+) -> np.ndarray:
+    """ESF (n, 640) of every object, reusing ``precomputed[name]`` where given."""
+    precomputed = precomputed or {}
+    rows = [
+        precomputed[obj.name] if obj.name in precomputed else models.features(obj.points)
+        for obj in objects
+    ]
+    return np.stack([np.asarray(row, dtype=np.float64) for row in rows])
+
+
+def mean_per_object(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Mean of per-scan values within each object's consecutive block of scans."""
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    return np.add.reduceat(np.asarray(values, dtype=np.float64), starts) / counts
+
+
+def score_objects(
+    action: str,
+    objects: Sequence[ObservedObject],
+    models: ScoringModels,
+    *,
+    esf: np.ndarray,
+    parts: bool = False,
+    pierce: bool = False,
+) -> ObjectScores:
+    """Run each network once over all objects (all scans of all objects in one batch)."""
+    scans = np.concatenate([obj.spectra for obj in objects])
+    counts = np.array([len(obj.spectra) for obj in objects])
+    phi_mat = mean_per_object(models.material.phi_mat(scans, action), counts)
+    pierceable = mean_per_object(models.pierce.probability(scans), counts) if pierce else None
+    p_part = p_handle = None
+    if parts:
+        p_part = np.asarray(models.part_shape.p_part(esf, action), dtype=np.float64)
+        p_handle = np.asarray(models.part_shape.p_handle(esf), dtype=np.float64)
+    return ObjectScores(
+        esf=esf,
+        phi_shape=np.asarray(models.joint_shape.phi_shape(esf, action), dtype=np.float64),
+        phi_mat=phi_mat,
+        p_part=p_part,
+        p_handle=p_handle,
+        pierceable=pierceable,
+    )
+
+
+def construction_tuples(n: int, m: int = 2) -> np.ndarray:
+    """All ordered m-tuples of distinct objects (nPm rows): (action part, handle, ...)."""
+    if m < 2:
+        raise ConfigError(f"a construction has at least 2 parts, got m = {m}")
+    if n < m:
+        return np.zeros((0, m), dtype=np.int64)
+    return np.array(list(itertools.permutations(range(n), m)), dtype=np.int64)
+
+
+def _geometries(
+    objects: Sequence[ObservedObject], pierceable: np.ndarray | None, *, seed: int
+) -> list[PartGeometry]:
+    """Subsampled clouds and attachment facts; grasp points only if something grasps."""
+    graspers = {index for index, obj in enumerate(objects) if obj.capabilities.grasps}
+    geometries = []
+    for index, obj in enumerate(objects):
+        # Grasp search is the costly part: only for parts some other object can hold.
+        held = bool(graspers - {index})
+        rng = np.random.default_rng(seed + index)
+        points = obj.points
+        if len(points) > GEOMETRY_POINTS:
+            points = points[rng.choice(len(points), GEOMETRY_POINTS, replace=False)]
+        geometries.append(
+            PartGeometry(
+                name=obj.name,
+                points=points,
+                capabilities=obj.capabilities,
+                pierceable=bool(
+                    pierceable is not None and pierceable[index] >= PIERCEABLE_THRESHOLD
+                ),
+                grasp_points=grasp_points(obj.points, seed=seed) if held else None,
+            )
+        )
+    return geometries
+
+
+class _Placements:
+    """Each object placed once as the head and once as the handle (poses are per role)."""
+
+    def __init__(self, geometries: list[PartGeometry], tool: CanonicalTool) -> None:
+        self.heads = [AlignedPart(g, head_pose(g.points, tool)) for g in geometries]
+        self.handles = [AlignedPart(g, handle_pose(g.points, tool)) for g in geometries]
+        self.geometries = geometries
+
+    def chain(self, indices: Sequence[int]) -> list[AlignedPart]:
+        """Aligned parts of a candidate; handle parts beyond the first extend the handle."""
+        parts = [self.heads[indices[0]], self.handles[indices[1]]]
+        for index in indices[2:]:
+            previous_end = parts[-1].cloud[:, 0].min()
+            placed = self.handles[index]
+            offset = previous_end - placed.cloud[:, 0].max()
+            parts.append(
+                AlignedPart(self.geometries[index], placed.pose.shifted([offset, 0.0, 0.0]))
+            )
+        return parts
+
+    def composite(self, indices: Sequence[int]) -> np.ndarray:
+        return np.concatenate([part.cloud for part in self.chain(indices)])
+
+
+def attachments(
+    tuples: np.ndarray, geometries: list[PartGeometry], tool: CanonicalTool
+) -> tuple[list[Attachment], _Placements]:
+    """Algorithm 2 for every construction (geometry only: no network runs here)."""
+    placements = _Placements(geometries, tool)
+    return [attach(placements.chain(row)) for row in tuples], placements
+
+
+@dataclass(frozen=True)
+class _Scored:
+    """Candidates of one kind as arrays (before they become :class:`Candidate`)."""
+
+    kind: str
+    tuples: np.ndarray
+    objective: np.ndarray
+    shape: np.ndarray
+    material: np.ndarray
+    attachment: np.ndarray | None = None
+    found: list[Attachment] | None = None
+
+
+def rank_candidates(
+    action: str,
+    objects: Sequence[ObservedObject],
+    *,
+    mode: str | Mode = Mode.MACGYVER,
+    strategy: str | Strategy = Strategy.DIRECT,
+    models: ScoringModels,
+    m: int = 2,
+    seed: int = 0,
+    features: Mapping[str, np.ndarray] | None = None,
+) -> list[Candidate]:
+    """Score every candidate of ``mode`` and return them best first.
+
+    Feasible candidates (finite score) come first by score, ties broken by their
+    objective; candidates scored -inf follow with ``feasible=False``. ``features``
+    may hold precomputed ESF per object name.
+    """
+    check_action(action)
+    mode, strategy = Mode.parse(mode), Strategy.parse(strategy)
+    _check_names(objects)
+    if not objects:
+        raise InputError("no objects to rank")
+    constructions = mode is not Mode.SUBSTITUTION
+    esf = object_features(objects, models, features)
+    scores = score_objects(
+        action,
+        objects,
+        models,
+        esf=esf,
+        parts=constructions,
+        pierce=constructions and any(obj.capabilities.pierces for obj in objects),
+    )
+    groups = []
+    if mode is not Mode.CONSTRUCTION:
+        groups.append(_substitutes(scores))
+    if constructions:
+        groups.append(_constructions(action, objects, models, scores, strategy, m=m, seed=seed))
+    return _ordered(groups, objects, strategy)
+
+
+def _substitutes(scores: ObjectScores) -> _Scored:
+    tuples = np.arange(len(scores.phi_mat))[:, None]
+    objective = phi_subs(scores.phi_shape, scores.phi_mat)
+    return _Scored("substitute", tuples, objective, scores.phi_shape, scores.phi_mat)
+
+
+def _constructions(
+    action: str,
+    objects: Sequence[ObservedObject],
+    models: ScoringModels,
+    scores: ObjectScores,
+    strategy: Strategy,
+    *,
+    m: int,
+    seed: int,
+) -> _Scored:
+    tuples = construction_tuples(len(objects), m)
+    tool = models.canonical_tool(action)
+    geometries = _geometries(objects, scores.pierceable, seed=seed)
+    found, placements = attachments(tuples, geometries, tool)
+    attachment = phi_att(np.array([a.raw for a in found], dtype=np.float64))
+    material = scores.phi_mat[tuples[:, 0]] if len(tuples) else np.zeros(0)
+    if strategy.joint_constructions:
+        shape = _joint_composite_shape(action, tuples, placements, models)
+        objective = phi_cons_joint(phi_subs(shape, material), attachment)
+    else:
+        shape = phi_shape_independent(scores.p_part[tuples[:, 0]], scores.p_handle[tuples[:, 1:]])
+        objective = phi_cons(shape, material, attachment)
+    return _Scored("construction", tuples, objective, shape, material, attachment, found)
+
+
+def _joint_composite_shape(
+    action: str, tuples: np.ndarray, placements: _Placements, models: ScoringModels
+) -> np.ndarray:
+    """phi'_shape of every composite cloud: ESF per composite, then one network batch."""
+    if len(tuples) == 0:
+        return np.zeros(0)
+    composite_esf = np.stack([models.features(placements.composite(row)) for row in tuples])
+    return np.asarray(models.joint_shape.phi_shape(composite_esf, action), dtype=np.float64)
+
+
+def _ordered(
+    groups: list[_Scored], objects: Sequence[ObservedObject], strategy: Strategy
+) -> list[Candidate]:
+    objective = np.concatenate([group.objective for group in groups])
+    is_substitute = np.concatenate(
+        [np.full(len(group.objective), group.kind == "substitute") for group in groups]
+    )
+    score = arbitrate(strategy, objective, is_substitute)
+    candidates = [c for group in groups for c in _candidates(group, objects)]
+    candidates = [
+        _with_score(candidate, float(value))
+        for candidate, value in zip(candidates, score, strict=True)
+    ]
+    # Stable sort: feasible first, then score, then objective (both descending).
+    return sorted(
+        candidates,
+        key=lambda c: (not c.feasible, -_sortable(c.score), -_sortable(c.objective)),
+    )
+
+
+def _candidates(group: _Scored, objects: Sequence[ObservedObject]) -> list[Candidate]:
+    names = [obj.name for obj in objects]
+    candidates = []
+    for row, indices in enumerate(group.tuples):
+        terms: dict[str, float | None] = {
+            "shape": float(group.shape[row]),
+            "material": float(group.material[row]),
+            "attachment": None if group.attachment is None else float(group.attachment[row]),
+        }
+        kind_fields: dict[str, Any] = {}
+        if group.found is not None:
+            found = group.found[row]
+            types = tuple(t.value for t in found.types)
+            kind_fields = {
+                "attachment_type": (types[0] if len(types) == 1 else types) if types else None,
+                "attachment_points": found.points,
+            }
+        candidates.append(
+            Candidate(
+                kind=group.kind,
+                objects=tuple(names[i] for i in indices),
+                score=float(group.objective[row]),
+                objective=float(group.objective[row]),
+                terms=terms,
+                **kind_fields,
+            )
+        )
+    return candidates
+
+
+def _with_score(candidate: Candidate, score: float) -> Candidate:
+    return Candidate(
+        kind=candidate.kind,
+        objects=candidate.objects,
+        score=score,
+        objective=candidate.objective,
+        terms=candidate.terms,
+        attachment_type=candidate.attachment_type,
+        attachment_points=candidate.attachment_points,
+        feasible=math.isfinite(score),
+    )
+
+
+def _sortable(value: float) -> float:
+    return value if math.isfinite(value) else -1e300
+
+
+def _finite_or_none(value: float | None) -> float | None:
+    if value is None or not math.isfinite(value):
+        return None
+    return round(float(value), 6)
+
+
+def _check_names(objects: Sequence[ObservedObject]) -> None:
+    seen: set[str] = set()
+    for obj in objects:
+        if obj.name in seen:
+            raise InputError(f"object '{obj.name}' appears twice")
+        seen.add(obj.name)
