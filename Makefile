@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 PIP_INSTALL := $(PIP) install --disable-pip-version-check -q -c constraints.txt
-RUN_ARGS ?= features ../shared/data/substitution/clouds --out runs/substitution_esf.csv
+RUN_ARGS ?= run --action squeegee --backend sim
 
 .PHONY: run test lint format bench system-deps system-deps-test clean
 
@@ -28,12 +28,8 @@ system-deps:
 system-deps-test:
 	@bash .ci/system-deps test
 
-# Until the simulated job exists (issue 5), `make run` runs the most complete
-# end-to-end command the project has: ESF features of the 30 real objects.
+# The default simulated job: squeegee on its demo scene, recorded under runs/.
 run: system-deps $(VENV)/.installed
-	@echo "make run: the simulated job is not built yet; running the most complete"
-	@echo "end-to-end command so far: executive $(RUN_ARGS)"
-	@mkdir -p runs
 	$(BIN)/executive $(RUN_ARGS)
 
 lint: $(VENV)/.installed-dev

@@ -20,6 +20,7 @@ from types import ModuleType
 
 # Order is the order shown in `executive --help`.
 COMMAND_MODULES: list[str] = [
+    "executive.commands.run",
     "executive.commands.material",
     "executive.commands.rank",
     "executive.commands.train",

@@ -1,0 +1,131 @@
+"""End-to-end simulated runs: seeded random scenes per action, success rate, attempts, wall time.
+
+Run: ``python bench/run.py [--actions hit,scoop] [--scenes 10] [--objects 10]
+[--max-attempts K] [--strategy direct]``. Each run is ``executive run --action A
+--objects N --seed S`` (seeds 0..scenes-1): a fresh simulated world with N random
+objects (no ready-made substitute among them, so the tool must be built), the real
+ranker, the whole tree. Per action it prints the success rate, the mean attempts of
+the successful runs and the wall time per run (world building included).
+Targets (issue 5): success >= 90 %, mean attempts to success <= 3, a run <= 60 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+# bench/ holds a sim.py: keep this folder off the import path so that ``import sim`` finds
+# the package, not that script.
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [entry for entry in sys.path if Path(entry or ".").resolve() != _HERE]
+
+from executive.commands import run as run_command  # noqa: E402
+from executive.output import Output  # noqa: E402
+from scorers.errors import MacgyverError  # noqa: E402
+
+TARGET_SUCCESS = 0.9
+TARGET_ATTEMPTS = 3.0
+TARGET_SECONDS = 60.0
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One run: did it work, after how many attempts, how long, and why it ended."""
+
+    action: str
+    seed: int
+    success: bool
+    attempts: int
+    seconds: float
+    reason: str
+    details: tuple[str, ...] = ()
+
+
+def one_run(action: str, seed: int, *, objects: int, max_attempts: int | None, strategy: str):
+    """``executive run`` on one random scene; errors count as failed runs."""
+    parser = argparse.ArgumentParser()
+    run_command.add_arguments(parser)
+    argv = ["--action", action, "--objects", str(objects), "--seed", str(seed)]
+    argv += ["--strategy", strategy]
+    if max_attempts is not None:
+        argv += ["--max-attempts", str(max_attempts)]
+    args = parser.parse_args(argv)
+    started = time.perf_counter()
+    try:
+        report = run_command.execute(args, Output(json_mode=True, verbosity=-1))
+    except MacgyverError as error:
+        return RunResult(action, seed, False, 0, time.perf_counter() - started, f"error: {error}")
+    seconds = time.perf_counter() - started
+    reason = report.end_reason
+    if report.success and report.solution is not None:
+        reason = report.solution.label()
+    details = tuple(
+        f"#{attempt.rank} {'+'.join(attempt.objects)}: {attempt.outcome} ({attempt.reason})"
+        for attempt in report.attempts
+    )
+    return RunResult(action, seed, report.success, len(report.attempts), seconds, reason, details)
+
+
+def summarise(action: str, results: list[RunResult]) -> str:
+    """One line per action with the three figures and whether they meet the targets."""
+    wins = [result for result in results if result.success]
+    rate = len(wins) / len(results)
+    attempts = statistics.mean(result.attempts for result in wins) if wins else float("nan")
+    seconds = [result.seconds for result in results]
+    ok = rate >= TARGET_SUCCESS and attempts <= TARGET_ATTEMPTS and max(seconds) <= TARGET_SECONDS
+    return (
+        f"{action:9s} success {len(wins):2d}/{len(results):2d} ({100 * rate:5.1f} %)  "
+        f"mean attempts to success {attempts:4.2f}  wall per run mean {statistics.mean(seconds):5.1f} s "
+        f"max {max(seconds):5.1f} s  {'meets targets' if ok else 'MISSES targets'}"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--actions", default=",".join(run_command.RUN_ACTIONS))
+    parser.add_argument("--scenes", type=int, default=10, help="seeded scenes per action")
+    parser.add_argument("--objects", type=int, default=10, help="objects per scene")
+    parser.add_argument("--max-attempts", type=int, default=None)
+    parser.add_argument("--strategy", default="direct", choices=run_command.STRATEGIES)
+    args = parser.parse_args()
+    actions = [name.strip() for name in args.actions.split(",") if name.strip()]
+    unknown = sorted(set(actions) - set(run_command.RUN_ACTIONS))
+    if unknown:
+        parser.error(f"unknown action(s) {', '.join(unknown)}")
+    summaries = []
+    for action in actions:
+        results = []
+        for seed in range(args.scenes):
+            result = one_run(
+                action,
+                seed,
+                objects=args.objects,
+                max_attempts=args.max_attempts,
+                strategy=args.strategy,
+            )
+            results.append(result)
+            verdict = "success" if result.success else "failed "
+            print(
+                f"{action:9s} seed {seed:2d}: {verdict} after {result.attempts:2d} attempt(s) "
+                f"in {result.seconds:5.1f} s  {result.reason}",
+                flush=True,
+            )
+            if not result.success:
+                for line in result.details:
+                    print(f"    {line}", flush=True)
+        summaries.append(summarise(action, results))
+    print()
+    print(
+        f"targets: success >= {100 * TARGET_SUCCESS:.0f} %, mean attempts <= {TARGET_ATTEMPTS:.0f}, "
+        f"a run <= {TARGET_SECONDS:.0f} s"
+    )
+    for line in summaries:
+        print(line)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""The robot configuration: which backend drives each device, with its settings.
+
+A TOML file (``executive run --config FILE``) with one section per device and an
+optional ``[sim]`` section for the simulated world::
+
+    [arm]
+    backend = "sim"
+    speed = 0.5
+
+    [scio]
+    backend = "sim"
+    scan_seconds = 0.05
+
+    [camera]
+    backend = "sim"
+
+    [sim]                 # defaults for --scene / --objects / --seed / --gui
+    scene = "squeegee-demo"
+
+Every device key but ``backend`` is the backend's own setting (see its module in
+``drivers/``). A device without ``backend`` uses the one ``--backend`` implies:
+``sim`` -> the "sim" backends; ``hardware`` -> the "zenoh" backends, when they are
+installed (``drivers/arm/zenoh.py`` and the others), else a ConfigError.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the same parser, as a package
+    import tomli as tomllib
+
+from drivers.registry import DEVICE_KINDS
+from scorers.errors import ConfigError
+
+#: The --backend choices and the driver backend each implies for every device.
+BACKENDS: dict[str, str] = {"sim": "sim", "hardware": "zenoh"}
+#: Keys of the optional [sim] section.
+SIM_KEYS: tuple[str, ...] = ("scene", "action", "objects", "seed", "gui")
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Per-device sections (``backend`` filled in) and the ``[sim]`` world defaults."""
+
+    devices: dict[str, dict[str, Any]]
+    sim: dict[str, Any] = field(default_factory=dict)
+    source: str = "defaults"
+
+    def backend(self, kind: str) -> str:
+        """The backend name of one device."""
+        return str(self.devices[kind]["backend"])
+
+    @property
+    def simulated(self) -> bool:
+        """True when any device is simulated (the run then builds a world)."""
+        return any(self.backend(kind) == "sim" for kind in DEVICE_KINDS)
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """The parsed TOML of ``path``; ConfigError names the file and the problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such robot configuration file")
+    try:
+        return tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise ConfigError(f"{path}: not valid TOML ({error})") from None
+
+
+def _zenoh_available() -> bool:
+    return all(
+        importlib.util.find_spec(f"drivers.{kind}.zenoh") is not None for kind in DEVICE_KINDS
+    )
+
+
+def robot_config(
+    backend: str, data: Mapping[str, Any] | None = None, *, source: str = ""
+) -> RobotConfig:
+    """The configuration for ``--backend backend``, overlaid by a file's ``data``."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r} (known: {', '.join(BACKENDS)})")
+    data = dict(data or {})
+    where = source or "robot configuration"
+    unknown = sorted(set(data) - {*DEVICE_KINDS, "sim"})
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown section(s) {', '.join(unknown)} "
+            f"(known: {', '.join((*DEVICE_KINDS, 'sim'))})"
+        )
+    devices: dict[str, dict[str, Any]] = {}
+    for kind in DEVICE_KINDS:
+        section = data.get(kind, {})
+        if not isinstance(section, Mapping):
+            raise ConfigError(f"{where}: [{kind}] must be a table of settings")
+        devices[kind] = dict(section)
+        devices[kind].setdefault("backend", BACKENDS[backend])
+    uses_zenoh = any(section["backend"] == "zenoh" for section in devices.values())
+    if backend == "hardware" and uses_zenoh and not _zenoh_available():
+        raise ConfigError(
+            "--backend hardware is not available yet: the zenoh drivers "
+            "(drivers/arm/zenoh.py, drivers/scio/zenoh.py, drivers/camera/zenoh.py) are not "
+            "installed; use --backend sim, or a --config naming other backends"
+        )
+    sim = data.get("sim", {})
+    if not isinstance(sim, Mapping):
+        raise ConfigError(f"{where}: [sim] must be a table of settings")
+    bad = sorted(set(sim) - set(SIM_KEYS))
+    if bad:
+        raise ConfigError(
+            f"{where}: [sim] has unknown setting(s) {', '.join(bad)} (known: {', '.join(SIM_KEYS)})"
+        )
+    return RobotConfig(devices=devices, sim=dict(sim), source=source or "defaults")
+
+
+def load_robot_config(backend: str, path: str | Path | None = None) -> RobotConfig:
+    """``robot_config`` from ``--backend`` and an optional ``--config FILE``."""
+    if path is None:
+        return robot_config(backend)
+    return robot_config(backend, read_config_file(path), source=str(path))
