@@ -16,6 +16,7 @@ import pytest
 
 from executive.commands import run as run_command
 from executive.output import Output
+from tests.monitoring import free_port
 
 #: Actions the simulator cannot do end to end yet, and why (none at the moment; an entry
 #: here marks its case xfail, strict, with that reason).
@@ -26,7 +27,19 @@ ISSUE_KEYS = ("action", "success", "solution", "attempts", "ranking_size", "seco
 def _run(action: str, capsys: pytest.CaptureFixture[str], record: Path) -> tuple[int, dict]:
     parser = argparse.ArgumentParser()
     run_command.add_arguments(parser)
-    args = parser.parse_args(["--action", action, "--backend", "sim", "--record", str(record)])
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    args = parser.parse_args(
+        [
+            "--action",
+            action,
+            "--backend",
+            "sim",
+            "--record",
+            str(record),
+            "--monitor-listen",
+            listen,
+        ]
+    )
     code = run_command.run(args, Output(json_mode=True, verbosity=-1))
     printed = capsys.readouterr().out
     report = json.loads(printed)
