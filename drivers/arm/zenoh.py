@@ -28,7 +28,7 @@ import zenoh
 
 from drivers.arm.protocol import ActionOutcome, ArmState, AttachPoint, ObjectRef
 from drivers.errors import JobCancelled
-from drivers.registry import SharedResources, check_settings
+from drivers.registry import SharedResources
 from drivers.zenoh_common.codec import (
     BulkArray,
     DeviceKeys,
@@ -40,11 +40,9 @@ from drivers.zenoh_common.codec import (
     outcome_from_wire,
 )
 from drivers.zenoh_common.session import (
-    CONNECTION_SETTINGS,
     DeviceLink,
     RemoteJob,
-    client_session,
-    parse_timeouts,
+    client_arguments,
 )
 
 #: Seconds each operation may take unless the configuration says otherwise.
@@ -218,25 +216,5 @@ class ZenohArm:
 
 def create(settings: Mapping[str, Any], shared: SharedResources) -> ZenohArm:
     """The registry's factory for the "zenoh" arm backend."""
-    checked = check_settings(
-        "arm",
-        "zenoh",
-        settings,
-        allowed=(
-            *CONNECTION_SETTINGS,
-            "robot",
-            "name",
-            "timeouts",
-            "connect_timeout",
-            "reply_margin",
-        ),
-    )
-    session, robot = client_session("arm", checked, shared)
-    return ZenohArm(
-        session,
-        robot=robot,
-        name=str(checked.get("name", "arm")),
-        timeouts=parse_timeouts("arm", checked.get("timeouts"), DEFAULT_TIMEOUTS),
-        connect_timeout=float(checked.get("connect_timeout", 10.0)),
-        reply_margin=float(checked.get("reply_margin", 0.5)),
-    )
+    arguments, _ = client_arguments("arm", settings, shared, defaults=DEFAULT_TIMEOUTS)
+    return ZenohArm(**arguments)

@@ -20,14 +20,12 @@ from typing import Any
 import zenoh
 
 from drivers.camera.protocol import CameraFrame
-from drivers.registry import SharedResources, check_settings
+from drivers.registry import SharedResources
 from drivers.zenoh_common.codec import DeviceKeys, Request, frame_from_wire
 from drivers.zenoh_common.session import (
-    CONNECTION_SETTINGS,
     DeviceLink,
     RemoteJob,
-    client_session,
-    parse_timeouts,
+    client_arguments,
 )
 
 DEFAULT_TIMEOUTS: dict[str, float] = {"capture": 10.0}
@@ -87,25 +85,5 @@ class ZenohCamera:
 
 def create(settings: Mapping[str, Any], shared: SharedResources) -> ZenohCamera:
     """The registry's factory for the "zenoh" camera backend."""
-    checked = check_settings(
-        "camera",
-        "zenoh",
-        settings,
-        allowed=(
-            *CONNECTION_SETTINGS,
-            "robot",
-            "name",
-            "timeouts",
-            "connect_timeout",
-            "reply_margin",
-        ),
-    )
-    session, robot = client_session("camera", checked, shared)
-    return ZenohCamera(
-        session,
-        robot=robot,
-        name=str(checked.get("name", "camera")),
-        timeouts=parse_timeouts("camera", checked.get("timeouts"), DEFAULT_TIMEOUTS),
-        connect_timeout=float(checked.get("connect_timeout", 10.0)),
-        reply_margin=float(checked.get("reply_margin", 0.5)),
-    )
+    arguments, checked = client_arguments("camera", settings, shared, defaults=DEFAULT_TIMEOUTS)
+    return ZenohCamera(**arguments)

@@ -25,7 +25,7 @@ import zenoh
 
 from drivers.arm.protocol import ObjectRef
 from drivers.errors import DeviceError
-from drivers.registry import SharedResources, check_settings
+from drivers.registry import SharedResources
 from drivers.scio.protocol import ScioStatus, SpectrumReading
 from drivers.scio.serial_protocol import REFLECTANCE_RANGE, check_spectrum
 from drivers.zenoh_common.codec import (
@@ -37,11 +37,9 @@ from drivers.zenoh_common.codec import (
     scio_status_from_wire,
 )
 from drivers.zenoh_common.session import (
-    CONNECTION_SETTINGS,
     DeviceLink,
     RemoteJob,
-    client_session,
-    parse_timeouts,
+    client_arguments,
 )
 from scorers.errors import ConfigError
 
@@ -186,27 +184,10 @@ def _reflectance_range(value: Any) -> tuple[float, float]:
 
 def create(settings: Mapping[str, Any], shared: SharedResources) -> ZenohScio:
     """The registry's factory for the "zenoh" scio backend."""
-    checked = check_settings(
-        "scio",
-        "zenoh",
-        settings,
-        allowed=(
-            *CONNECTION_SETTINGS,
-            "robot",
-            "name",
-            "timeouts",
-            "connect_timeout",
-            "reply_margin",
-            "reflectance_range",
-        ),
+    arguments, checked = client_arguments(
+        "scio", settings, shared, defaults=DEFAULT_TIMEOUTS, extra=("reflectance_range",)
     )
-    session, robot = client_session("scio", checked, shared)
     return ZenohScio(
-        session,
-        robot=robot,
-        name=str(checked.get("name", "scio")),
-        timeouts=parse_timeouts("scio", checked.get("timeouts"), DEFAULT_TIMEOUTS),
-        connect_timeout=float(checked.get("connect_timeout", 10.0)),
-        reply_margin=float(checked.get("reply_margin", 0.5)),
+        **arguments,
         reflectance_range=_reflectance_range(checked.get("reflectance_range", REFLECTANCE_RANGE)),
     )

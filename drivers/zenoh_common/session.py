@@ -31,7 +31,7 @@ from typing import Any, Generic, TypeVar
 import zenoh
 
 from drivers.errors import DeviceError, DeviceTimeout, DeviceUnavailable, JobCancelled, JobNotDone
-from drivers.registry import SharedResources
+from drivers.registry import SharedResources, check_settings
 from drivers.zenoh_common.codec import (
     DeviceKeys,
     ErrorReply,
@@ -299,6 +299,39 @@ def client_session(
     if not isinstance(robot, str):
         raise ConfigError(f"[{kind}] backend 'zenoh': robot must be a name, got {robot!r}")
     return holder.session, check_chunk(robot, what="robot name")
+
+
+#: Settings every zenoh client backend takes, beside the connection settings.
+CLIENT_SETTINGS = ("robot", "name", "timeouts", "connect_timeout", "reply_margin")
+
+
+def client_arguments(
+    kind: str,
+    settings: Mapping[str, Any],
+    shared: SharedResources,
+    *,
+    defaults: Mapping[str, float],
+    extra: tuple[str, ...] = (),
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A zenoh backend factory's common constructor arguments, and the checked settings.
+
+    Checks ``settings`` (connection settings, :data:`CLIENT_SETTINGS` and ``extra``),
+    opens or reuses the shared session, and returns the keyword arguments every client
+    takes (session, robot, name, timeouts, connect_timeout, reply_margin).
+    """
+    checked = check_settings(
+        kind, "zenoh", settings, allowed=(*CONNECTION_SETTINGS, *CLIENT_SETTINGS, *extra)
+    )
+    session, robot = client_session(kind, checked, shared)
+    arguments = {
+        "session": session,
+        "robot": robot,
+        "name": str(checked.get("name", kind)),
+        "timeouts": parse_timeouts(kind, checked.get("timeouts"), defaults),
+        "connect_timeout": float(checked.get("connect_timeout", 10.0)),
+        "reply_margin": float(checked.get("reply_margin", 0.5)),
+    }
+    return arguments, checked
 
 
 def parse_timeouts(kind: str, value: Any, defaults: Mapping[str, float]) -> dict[str, float]:
