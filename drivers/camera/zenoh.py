@@ -85,5 +85,5 @@ class ZenohCamera:
 
 def create(settings: Mapping[str, Any], shared: SharedResources) -> ZenohCamera:
     """The registry's factory for the "zenoh" camera backend."""
-    arguments, checked = client_arguments("camera", settings, shared, defaults=DEFAULT_TIMEOUTS)
+    arguments, _ = client_arguments("camera", settings, shared, defaults=DEFAULT_TIMEOUTS)
     return ZenohCamera(**arguments)
