@@ -21,6 +21,7 @@ from types import ModuleType
 # Order is the order shown in `executive --help`.
 COMMAND_MODULES: list[str] = [
     "executive.commands.run",
+    "executive.commands.serve_sim",
     "executive.commands.material",
     "executive.commands.rank",
     "executive.commands.train",

@@ -2,7 +2,10 @@
 
 Builds the devices from the robot configuration (``--backend sim`` by default: the
 simulated world of ``drivers.sim_world`` with a demo scene ``<action>-demo``, or
-``--objects N --seed S`` random objects), the macgyver tree with the real ranker
+``--objects N --seed S`` random objects; ``--backend hardware`` connects to the zenoh
+device nodes with ``--connect EP`` (default tcp/127.0.0.1:7447) and ``--robot NAME``, and
+takes ``--scene``/``--objects`` as the scene an ``executive serve-sim`` serves, for its
+camera's segmentation parameters and the catalogue), the macgyver tree with the real ranker
 (``scorers.ranking`` with the shipped models), and ticks it to the end with live
 progress on stderr. Prints a summary, or with ``--json`` one JSON object: action,
 success, solution, attempts, ranking_size, seconds (then the run's end_reason,
@@ -39,6 +42,8 @@ EXAMPLES = [
     "executive run --action flip --strategy rule --json",
     "executive run --action scoop --gui --record runs/scoop.jsonl",
     "executive run --action rake --backend hardware --config robot.toml",
+    "executive run --action squeegee --backend hardware --connect tcp/127.0.0.1:7447 "
+    "--scene squeegee-demo",
 ]
 RUN_ACTIONS = ("hit", "scoop", "flip", "screw", "rake", "squeegee")
 STRATEGIES = ("direct", "rule", "substitution")
@@ -61,8 +66,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--backend", default="sim", choices=tuple(BACKENDS), help="simulator or robot (default sim)"
     )
     scene = parser.add_mutually_exclusive_group()
-    scene.add_argument("--scene", help="a demo scene of the simulator (default: <action>-demo)")
-    scene.add_argument("--objects", type=int, help="a random scene of N objects (with --seed)")
+    scene.add_argument(
+        "--scene",
+        help="a demo scene of the simulator (default: <action>-demo); with --backend hardware, "
+        "the scene `executive serve-sim` serves (for its camera's segmentation and catalogue)",
+    )
+    scene.add_argument(
+        "--objects", type=int, help="a random scene of N objects (with --seed; as --scene)"
+    )
     parser.add_argument("--seed", type=int, help="the random scene's seed (default 0)")
     parser.add_argument(
         "--strategy", default="direct", choices=STRATEGIES, help="arbitration (default direct)"
@@ -97,6 +108,48 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--timeout", type=float, default=None, help="abort the run after this many seconds"
     )
+    add_device_connection_flags(parser)
+
+
+def add_device_connection_flags(parser: argparse.ArgumentParser) -> None:
+    """The zenoh connection flags of the hardware devices (``--robot`` above names them too)."""
+    from drivers.zenoh_common.session import DEFAULT_ENDPOINT, MODES
+
+    group = parser.add_argument_group("zenoh devices (--backend hardware)")
+    group.add_argument(
+        "--connect",
+        action="append",
+        metavar="EP",
+        help=f"device nodes' zenoh endpoint (repeatable; default {DEFAULT_ENDPOINT})",
+    )
+    group.add_argument(
+        "--listen", action="append", metavar="EP", help="zenoh endpoint to listen on (repeatable)"
+    )
+    group.add_argument("--mode", choices=MODES, default="peer", help="zenoh mode (default peer)")
+    group.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration file")
+
+
+def install_device_session(
+    args: argparse.Namespace, config: RobotConfig, shared: SharedResources
+) -> None:
+    """Open the zenoh devices' session from the flags (unless the config file sets it)."""
+    from drivers.zenoh_common.session import (
+        CONNECTION_SETTINGS,
+        DEFAULT_ENDPOINT,
+        install_session,
+        options_from_args,
+    )
+
+    zenoh_sections = [s for s in config.devices.values() if s.get("backend") == "zenoh"]
+    flags_given = bool(args.connect or args.listen or args.zenoh_config)
+    if not zenoh_sections:
+        if flags_given:
+            raise ConfigError("--connect, --listen and --zenoh-config are for zenoh devices")
+        return
+    configured = any(key in s for s in zenoh_sections for key in CONNECTION_SETTINGS)
+    if configured and not flags_given:
+        return
+    install_session(shared, options_from_args(args, default_connect=(DEFAULT_ENDPOINT,)))
 
 
 def sim_world_settings(args: argparse.Namespace, config: RobotConfig) -> dict[str, Any]:
@@ -172,6 +225,27 @@ def make_segmenter(
     return segment
 
 
+def served_sim_knowledge(
+    args: argparse.Namespace, config: RobotConfig
+) -> tuple[SegmentationParams, dict[str, Any]]:
+    """For a robot that is ``executive serve-sim``: its camera's segmentation parameters
+    and the catalogue's capabilities, from a local copy of the served scene (built, read,
+    closed; the devices stay remote). Demo and seeded scenes are laid out the same each time.
+    """
+    from drivers.sim_world import SimSession, SimWorldSettings, catalogue_capabilities
+
+    settings = SimWorldSettings.from_mapping(
+        sim_world_settings(args, config), where="--scene/--objects"
+    )
+    session = SimSession(settings)
+    try:
+        world = session.world
+        params = sim_segmentation_params(world.table_extent, world.table_height)
+        return params, catalogue_capabilities(session)
+    finally:
+        session.close()
+
+
 def _check_args(args: argparse.Namespace) -> None:
     if args.max_attempts is not None and args.max_attempts < 1:
         raise ConfigError(f"--max-attempts must be at least 1, got {args.max_attempts}")
@@ -203,8 +277,10 @@ def execute(
         world_settings = SimWorldSettings.from_mapping(
             sim_world_settings(args, config), where="--scene/--objects"
         )
-    elif args.scene is not None or args.objects is not None or args.gui:
-        raise ConfigError("--scene, --objects and --gui are for the simulator (--backend sim)")
+    elif args.gui:
+        raise ConfigError("--gui is for the simulator (--backend sim)")
+    elif args.seed is not None and args.objects is None:
+        raise ConfigError("--seed lays out a random scene: give --objects N with it")
     models = ScoringModels.load()  # before the world: a missing model is a setup error
     shared = SharedResources()
     params: SegmentationParams | None = None
@@ -217,6 +293,9 @@ def execute(
                 world = session.world
                 params = sim_segmentation_params(world.table_extent, world.table_height)
                 capabilities = catalogue_capabilities(session)
+        elif args.scene is not None or args.objects is not None:
+            params, capabilities = served_sim_knowledge(args, config)
+        install_device_session(args, config, shared)
         devices = create_devices(config.devices, shared=shared)
     except BaseException:
         shared.close()

@@ -1,0 +1,151 @@
+"""``executive serve-sim``: the simulator as a robot, its devices served as zenoh nodes.
+
+Builds the simulated world and its arm, camera and SCiO exactly as ``executive run
+--backend sim`` does (the same scene flags: ``--scene NAME``, or ``--objects N --seed S``
+with ``--action A`` to lay out a random scene for that action, or ``--action A`` alone
+for the demo scene ``<A>-demo``; one of ``--scene``/``--action`` is required), connects
+them, and serves each on ``macgyver/<robot>/<kind>`` (docs/protocol.md) until Ctrl-C or
+SIGTERM. ``executive run --action A --backend hardware --connect EP`` then drives it
+over the real protocol.
+
+Exit codes: 0 after a clean shutdown, 2 usage or configuration error, 3 device fault.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from types import FrameType
+from typing import Any
+
+from drivers.registry import Devices, SharedResources, create_devices
+from drivers.zenoh_common.session import (
+    DEFAULT_ENDPOINT,
+    ZenohOptions,
+    add_zenoh_flags,
+    open_session,
+    options_from_args,
+)
+from executive.commands.run import RUN_ACTIONS, sim_world_settings
+from executive.config import load_robot_config
+from executive.output import Output
+from scorers.errors import ConfigError
+
+NAME = "serve-sim"
+HELP = "serve the simulator's arm, camera and SCiO as zenoh device nodes"
+EXAMPLES = [
+    "executive serve-sim --scene squeegee-demo",
+    "executive serve-sim --action hit --objects 10 --seed 3 --robot sim2",
+    "executive serve-sim --action rake --listen tcp/0.0.0.0:7447",
+    "executive run --action squeegee --backend hardware --connect tcp/127.0.0.1:7447",
+]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``executive serve-sim`` (the scene flags of ``run``, then zenoh's)."""
+    parser.add_argument(
+        "--action",
+        choices=RUN_ACTIONS,
+        help="the action the scene is for: <action>-demo, or a random scene with --objects",
+    )
+    scene = parser.add_mutually_exclusive_group()
+    scene.add_argument("--scene", help="a demo scene of the simulator")
+    scene.add_argument("--objects", type=int, help="a random scene of N objects (with --action)")
+    parser.add_argument("--seed", type=int, help="the random scene's seed (default 0)")
+    parser.add_argument("--gui", action="store_true", help="open the simulator's window")
+    add_zenoh_flags(parser)
+
+
+def world_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The world settings, by the rules of ``executive run --backend sim``."""
+    if args.scene is None and args.action is None:
+        raise ConfigError(
+            "serve-sim needs a scene: --scene NAME, --action A (its demo scene), "
+            "or --action A --objects N --seed S"
+        )
+    if args.objects is not None and args.action is None:
+        raise ConfigError("--objects lays out a random scene for an action: give --action A")
+    config = load_robot_config("sim")
+    if args.action is None:
+        # A named scene needs no action; run's rules only use it for the default name.
+        given = argparse.Namespace(**{**vars(args), "action": "squeegee"})
+        return sim_world_settings(given, config)
+    return sim_world_settings(args, config)
+
+
+def build_devices(settings: dict[str, Any]) -> Devices:
+    """The simulated world and its three devices, as ``run --backend sim`` builds them."""
+    from drivers.sim_world import SHARED_KEY, SimSession, SimWorldSettings
+
+    shared = SharedResources()
+    try:
+        shared.put(
+            SHARED_KEY,
+            SimSession(SimWorldSettings.from_mapping(settings, where="--scene/--objects")),
+        )
+        return create_devices(load_robot_config("sim").devices, shared=shared)
+    except BaseException:
+        shared.close()
+        raise
+
+
+@contextmanager
+def stop_on_signals(stop: threading.Event) -> Iterator[None]:
+    """Set ``stop`` on SIGINT and SIGTERM while inside; the old handlers come back after."""
+
+    def handle(_signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def serve_until(stop: threading.Event, devices: Devices, options: ZenohOptions, out: Output):
+    """Serve ``devices`` on a session opened from ``options`` until ``stop`` is set."""
+    from drivers.zenoh_common.node import serve
+
+    session = open_session(options)
+    try:
+        nodes = serve(
+            session,
+            {"arm": devices.arm, "scio": devices.scio, "camera": devices.camera},
+            robot=options.robot,
+        )
+        try:
+            out.print(f"serving robot {options.robot!r} ({options.describe()})")
+            out.print(f"drive it: executive run --action A --backend hardware {_connect(options)}")
+            while not stop.wait(0.2):
+                pass
+            out.info("stopping")
+        finally:
+            for node in reversed(nodes):
+                node.close()
+    finally:
+        session.close()
+
+
+def _connect(options: ZenohOptions) -> str:
+    endpoint = options.listen[0] if options.listen else DEFAULT_ENDPOINT
+    flags = f"--connect {endpoint}"
+    return flags if options.robot == "sim" else f"{flags} --robot {options.robot}"
+
+
+def run(args: argparse.Namespace, out: Output) -> int:
+    """Build, connect and serve the simulated devices until Ctrl-C or SIGTERM."""
+    options = options_from_args(args, default_listen=(DEFAULT_ENDPOINT,))
+    devices = build_devices(world_settings(args))
+    stop = threading.Event()
+    try:
+        with stop_on_signals(stop):
+            devices.connect()
+            serve_until(stop, devices, options, out)
+    finally:
+        devices.close()
+    return 0
