@@ -20,7 +20,6 @@ Robot configuration::
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Mapping
 from typing import Any
 
@@ -29,9 +28,9 @@ import zenoh
 from drivers.arm.protocol import ActionOutcome, ArmState, AttachPoint, ObjectRef
 from drivers.errors import JobCancelled
 from drivers.registry import SharedResources
+from drivers.zenoh_common.client import QUICK_TIMEOUT, ZenohClient
 from drivers.zenoh_common.codec import (
     BulkArray,
-    DeviceKeys,
     Reply,
     Request,
     arm_state_from_wire,
@@ -40,7 +39,6 @@ from drivers.zenoh_common.codec import (
     outcome_from_wire,
 )
 from drivers.zenoh_common.session import (
-    DeviceLink,
     RemoteJob,
     client_arguments,
 )
@@ -55,63 +53,34 @@ DEFAULT_TIMEOUTS: dict[str, float] = {
     "reset_workspace": 60.0,
 }
 # Immediate commands (state, stop, cancel) and the connect handshake.
-_QUICK = 2.0
 
 
 def _no_value(_reply: Reply) -> None:
     return None
 
 
-class ZenohArm:
+class ZenohArm(ZenohClient):
     """An :class:`~drivers.arm.protocol.Arm` served by a device node over zenoh."""
 
-    def __init__(
-        self,
-        session: zenoh.Session,
-        *,
-        robot: str = "sim",
-        name: str = "arm",
-        timeouts: Mapping[str, float] | None = None,
-        connect_timeout: float = 10.0,
-        reply_margin: float = 0.5,
-    ) -> None:
-        self._name = name
-        self.timeouts = {**DEFAULT_TIMEOUTS, **dict(timeouts or {})}
-        self.connect_timeout = connect_timeout
-        self._state_lock = threading.Lock()
-        self._state = ArmState(connected=False)
+    kind = "arm"
+    default_timeouts = DEFAULT_TIMEOUTS
+    state_operation = "state"
+
+    def __init__(self, session: zenoh.Session, **settings: Any) -> None:
+        super().__init__(session, **settings)
         self.stops = 0
-        self.link = DeviceLink(
-            session,
-            DeviceKeys(robot=robot, device="arm"),
-            name=name,
-            reply_margin=reply_margin,
-            on_state=self._on_state,
-        )
 
-    @property
-    def name(self) -> str:
-        """The device's name in messages."""
-        return self._name
+    def initial_state(self) -> ArmState:
+        """Not connected until the node answers."""
+        return ArmState(connected=False)
 
-    def _on_state(self, body: dict[str, Any]) -> None:
-        try:
-            state = arm_state_from_wire(body)
-        except ValueError:
-            return
-        with self._state_lock:
-            self._state = state
-
-    def connect(self) -> None:
-        """Wait for the node (up to ``connect_timeout``) and read its state; idempotent."""
-        self.link.connect(kind="arm", timeout=self.connect_timeout)
-        reply = self.link.call(Request(operation="state"), timeout=_QUICK)
-        self._on_state(dict(reply.result))
+    def decode_state(self, body: dict[str, Any]) -> ArmState:
+        """The arm state from JSON."""
+        return arm_state_from_wire(body)
 
     def state(self) -> ArmState:
         """The state the node last published; not connected while its token is gone."""
-        with self._state_lock:
-            state = self._state
+        state = self.last_state()
         if self.link.alive:
             return state
         return ArmState(
@@ -141,13 +110,6 @@ class ZenohArm:
             decode=decode,
             description=f"{self._name}: {description}",
             on_cancel=self._send_cancel,
-        )
-
-    def _send_cancel(self, job: RemoteJob[Any]) -> None:
-        self.link.send(
-            Request(
-                operation="cancel", timeout_s=_QUICK, args={"request_id": job.request.request_id}
-            )
         )
 
     def move_home(self) -> RemoteJob[None]:
@@ -207,11 +169,7 @@ class ZenohArm:
         self.link.fail_pending(
             lambda job: JobCancelled(description=f"{self._name}: {job.request.operation} (stopped)")
         )
-        self.link.send(Request(operation="stop", timeout_s=_QUICK))
-
-    def close(self) -> None:
-        """Stop following the node (the shared session stays open); idempotent."""
-        self.link.close()
+        self.link.send(Request(operation="stop", timeout_s=QUICK_TIMEOUT))
 
 
 def create(settings: Mapping[str, Any], shared: SharedResources) -> ZenohArm:

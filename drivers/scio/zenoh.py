@@ -16,7 +16,6 @@ Robot configuration::
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Mapping
 from typing import Any
 
@@ -28,8 +27,8 @@ from drivers.errors import DeviceError
 from drivers.registry import SharedResources
 from drivers.scio.protocol import ScioStatus, SpectrumReading
 from drivers.scio.serial_protocol import REFLECTANCE_RANGE, check_spectrum
+from drivers.zenoh_common.client import ZenohClient
 from drivers.zenoh_common.codec import (
-    DeviceKeys,
     Reply,
     Request,
     object_ref_to_wire,
@@ -37,77 +36,48 @@ from drivers.zenoh_common.codec import (
     scio_status_from_wire,
 )
 from drivers.zenoh_common.session import (
-    DeviceLink,
     RemoteJob,
     client_arguments,
 )
 from scorers.errors import ConfigError
 
 DEFAULT_TIMEOUTS: dict[str, float] = {"white_reference": 20.0, "scan": 10.0}
-_QUICK = 2.0
 
 
-class ZenohScio:
+class ZenohScio(ZenohClient):
     """A :class:`~drivers.scio.protocol.Scio` served by a device node over zenoh."""
+
+    kind = "scio"
+    default_timeouts = DEFAULT_TIMEOUTS
+    state_operation = "status"
 
     def __init__(
         self,
         session: zenoh.Session,
         *,
-        robot: str = "sim",
-        name: str = "scio",
-        timeouts: Mapping[str, float] | None = None,
-        connect_timeout: float = 10.0,
-        reply_margin: float = 0.5,
         reflectance_range: tuple[float, float] = REFLECTANCE_RANGE,
+        **settings: Any,
     ) -> None:
-        self._name = name
-        self.timeouts = {**DEFAULT_TIMEOUTS, **dict(timeouts or {})}
-        self.connect_timeout = connect_timeout
+        super().__init__(session, **settings)
         self.reflectance_range = reflectance_range
-        self._status_lock = threading.Lock()
-        self._status = ScioStatus(connected=False)
-        self.link = DeviceLink(
-            session,
-            DeviceKeys(robot=robot, device="scio"),
-            name=name,
-            reply_margin=reply_margin,
-            on_state=self._on_state,
-        )
 
-    @property
-    def name(self) -> str:
-        """The device's name in messages."""
-        return self._name
+    def initial_state(self) -> ScioStatus:
+        """Not connected until the node answers."""
+        return ScioStatus(connected=False)
 
-    def _on_state(self, body: dict[str, Any]) -> None:
-        status = scio_status_from_wire(body)
-        with self._status_lock:
-            self._status = status
-
-    def connect(self) -> None:
-        """Wait for the node (up to ``connect_timeout``) and read its status; idempotent."""
-        self.link.connect(kind="scio", timeout=self.connect_timeout)
-        reply = self.link.call(Request(operation="status"), timeout=_QUICK)
-        self._on_state(dict(reply.result))
+    def decode_state(self, body: dict[str, Any]) -> ScioStatus:
+        """The SCiO status from JSON."""
+        return scio_status_from_wire(body)
 
     def status(self) -> ScioStatus:
         """The status the node last published; not connected while its token is gone."""
-        with self._status_lock:
-            status = self._status
+        status = self.last_state()
         if self.link.alive:
             return status
         return ScioStatus(
             connected=False,
             needs_white_reference=status.needs_white_reference,
             battery=status.battery,
-        )
-
-    def _send_cancel(self, job: RemoteJob[Any]) -> None:
-        self.link.send(
-            Request(
-                operation="cancel", timeout_s=_QUICK, args={"request_id": job.request.request_id}
-            )
         )
 
     def white_reference(self) -> RemoteJob[None]:
@@ -162,10 +132,6 @@ class ZenohScio:
         return SpectrumReading(
             target=target, spectrum=spectrum, wavelengths=wavelengths, timestamp=reading.timestamp
         )
-
-    def close(self) -> None:
-        """Stop following the node (the shared session stays open); idempotent."""
-        self.link.close()
 
 
 def _reflectance_range(value: Any) -> tuple[float, float]:
