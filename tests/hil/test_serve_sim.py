@@ -22,7 +22,7 @@ import pytest
 from executive.commands import COMMAND_MODULES
 from executive.commands import run as run_command
 from executive.output import Output
-from tests.monitoring import free_port
+from tests.ports import free_port
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 

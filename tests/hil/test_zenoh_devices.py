@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import textwrap
@@ -57,6 +56,7 @@ from executive.trees.macgyver import Timeouts, create_macgyver_tree
 from executive.trees.run_loop import Run, RunReport
 from scorers.errors import ConfigError
 from scorers.segmentation import CameraIntrinsics, RGBDFrame
+from tests import ports
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -64,11 +64,8 @@ ROBOT = "hil"
 
 
 def free_endpoint() -> str:
-    """A loopback TCP endpoint on a port free right now."""
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    return f"tcp/127.0.0.1:{port}"
+    """A loopback TCP endpoint on a port free right now (see tests.ports)."""
+    return ports.endpoint()
 
 
 def settle(job: Job, *, within: float) -> float:
@@ -337,10 +334,13 @@ def test_a_killed_arm_node_fails_the_running_motion_at_once() -> None:
         stdout=subprocess.PIPE,
         text=True,
     )
+    # The node listens before anyone dials it.
+    if process.stdout is None or process.stdout.readline().strip() != "serving":
+        process.kill()
+        pytest.fail(f"the arm node did not start (exit {process.wait(timeout=5)})")
     session = open_session(ZenohOptions(connect=(endpoint,), robot=ROBOT))
     arm = ZenohArm(session, robot=ROBOT, timeouts={"pick": 20.0})
     try:
-        assert process.stdout is not None and process.stdout.readline().strip() == "serving"
         arm.connect()
         job = arm.pick(target=ref("stick"))
         time.sleep(0.2)

@@ -7,7 +7,6 @@ the macgyver tree with mock devices slow enough to watch (a few seconds at most)
 from __future__ import annotations
 
 import contextlib
-import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -20,22 +19,11 @@ from drivers.arm.mock import MockArm
 from drivers.zenoh_common.session import ZenohOptions, open_session
 from executive.monitoring import RunMonitor, attach_monitoring
 from executive.trees.run_loop import Run, RunReport
+from tests.ports import endpoint
 from tests.tree import make_run, mock_devices
 
 # The working tool of tests.tree.RANKING is its third candidate: two failures first.
 WORKING_TOOL = ("foam_strip", "stick")
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
-
-
-def endpoint(port: int) -> str:
-    """``tcp/127.0.0.1:<port>``."""
-    return f"tcp/127.0.0.1:{port}"
 
 
 def client_session(port: int) -> zenoh.Session:

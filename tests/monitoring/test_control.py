@@ -16,9 +16,10 @@ from executive.monitoring.control import send_control
 from executive.monitoring.publisher import ExecutiveWatcher
 from executive.monitoring.recorder import read_recording
 from executive.output import Output
+from tests.ports import endpoint, free_port
 from tests.tree import make_run, mock_devices
 
-from . import client_session, endpoint, free_port, monitored_run, slow_arm, wait_until
+from . import client_session, monitored_run, slow_arm, wait_until
 
 pytestmark = pytest.mark.timeout(60)
 

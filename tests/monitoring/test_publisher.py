@@ -12,8 +12,9 @@ from executive import blackboard as bb
 from executive.commands import monitor as monitor_command
 from executive.monitoring.publisher import ExecutiveWatcher, SnapshotPublisher
 from executive.output import Output
+from tests.ports import endpoint, free_port
 
-from . import client_session, endpoint, free_port, monitored_run, slow_arm, wait_until
+from . import client_session, monitored_run, slow_arm, wait_until
 
 pytestmark = pytest.mark.timeout(60)
 

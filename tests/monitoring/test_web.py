@@ -30,9 +30,10 @@ from executive.monitoring.publisher import ExecutiveWatcher, SnapshotFeed
 from executive.monitoring.recorder import read_recording
 from executive.monitoring.replay import ReplayPlayer
 from executive.monitoring.web import MonitorServer
+from tests.ports import free_port
 from tests.tree import make_run, mock_devices
 
-from . import client_session, free_port, monitored_run, slow_arm, wait_until
+from . import client_session, monitored_run, slow_arm, wait_until
 
 pytestmark = pytest.mark.timeout(90)
 

@@ -16,7 +16,7 @@ import pytest
 
 from executive.commands import run as run_command
 from executive.output import Output
-from tests.monitoring import free_port
+from tests.ports import free_port
 
 #: Actions the simulator cannot do end to end yet, and why (none at the moment; an entry
 #: here marks its case xfail, strict, with that reason).
