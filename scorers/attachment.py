@@ -12,8 +12,10 @@ For a construction ``(action_part, handle)`` aligned to a canonical tool
      piercing damages the part and holds less well;
    - grasp: the handle grasps (pliers, tongs). A is the grasp cluster centre on the
      action part nearest to P (:mod:`scorers.grasps`); alpha = 0;
-   - magnetic: both objects carry magnets, at known points of their own cloud or
-     "anywhere" on their surface. A is each object's magnet nearest to P; alpha = 0.
+   - magnetic: both objects are magnetic, at known points of their own cloud (they
+     carry magnets there) or "anywhere" on their surface (ferromagnetic steel), and at
+     least one of them carries a real magnet: two pieces of plain steel do not hold.
+     A is each object's magnet nearest to P; alpha = 0.
 
 3. The raw cost of a type is ``alpha + sum ||P - A||`` over the objects' points; the
    candidate keeps its cheapest type. No type possible means infeasible.
@@ -73,7 +75,13 @@ class Capabilities:
 
     @property
     def has_magnets(self) -> bool:
+        """Magnetic at all: carries magnets, or is ferromagnetic ("anywhere")."""
         return self.magnets is not None
+
+    @property
+    def carries_magnets(self) -> bool:
+        """Carries real magnets at known points (not only ferromagnetic steel)."""
+        return self.magnets is not None and not isinstance(self.magnets, str)
 
 
 NO_CAPABILITIES = Capabilities()
@@ -242,7 +250,7 @@ def joint_options(near: AlignedPart, far: AlignedPart, target: np.ndarray) -> li
         held = grasps[np.argmin(np.linalg.norm(grasps - target, axis=1))]
         raw = ALPHA[AttachmentType.GRASP] + float(np.linalg.norm(target - held))
         options.append(_JointOption(AttachmentType.GRASP, raw, (near.own(held), far.own(target))))
-    if handle.capabilities.has_magnets and part.capabilities.has_magnets:
+    if magnetic_pair(handle.capabilities, part.capabilities):
         on_part, on_handle = _nearest_magnet(near, target), _nearest_magnet(far, target)
         raw = ALPHA[AttachmentType.MAGNETIC] + float(
             np.linalg.norm(target - on_part) + np.linalg.norm(target - on_handle)
@@ -250,6 +258,12 @@ def joint_options(near: AlignedPart, far: AlignedPart, target: np.ndarray) -> li
         points = (near.own(on_part), far.own(on_handle))
         options.append(_JointOption(AttachmentType.MAGNETIC, raw, points))
     return options
+
+
+def magnetic_pair(one: Capabilities, other: Capabilities) -> bool:
+    """Whether two objects hold together by magnetism: both magnetic, one a real magnet."""
+    both = one.has_magnets and other.has_magnets
+    return both and (one.carries_magnets or other.carries_magnets)
 
 
 def _nearest_magnet(part: AlignedPart, target: np.ndarray) -> np.ndarray:

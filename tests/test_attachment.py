@@ -172,12 +172,20 @@ def test_grasp_is_infeasible_on_a_part_too_big_to_hold():
     assert not attach([placed("cube", big, role="head", grasps=np.zeros((0, 3))), tongs]).feasible
 
 
+def test_two_pieces_of_plain_steel_do_not_hold():
+    head = placed("lid", block(), Capabilities(magnets="anywhere"), role="head")
+    handle = placed("rod", stick(), Capabilities(magnets="anywhere"), role="handle")
+    result = attach([head, handle])
+    print("steel to steel:", result.types, result.feasible)
+    assert not result.feasible
+
+
 def test_cheapest_type_wins():
     both = Capabilities(pierces=True, magnets="anywhere")
     handle = placed("stick", stick(seed=2), both, role="handle")
-    head = placed(
-        "foam", block(seed=1), Capabilities(magnets="anywhere"), role="head", pierceable=True
-    )
+    probe = placed("probe", block(seed=1), role="head", pierceable=True)
+    magnet = probe.pose.to_own(target_point(probe, handle)[None, :])
+    head = placed("foam", block(seed=1), Capabilities(magnets=magnet), role="head", pierceable=True)
     result = attach([head, handle])
     assert result.types == (AttachmentType.MAGNETIC,)  # ~0 beats pierce's alpha = 0.5
     assert result.raw < ALPHA[AttachmentType.PIERCE]

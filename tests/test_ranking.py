@@ -160,10 +160,12 @@ def scene(capabilities: dict | None = None):
     return objects, features
 
 
+# Magnets all over each object (every point of its cloud carries one): plain steel
+# ("anywhere") on both sides would not hold.
 MAGNETS = {
-    "block": Capabilities(magnets="anywhere"),
-    "stick": Capabilities(magnets="anywhere"),
-    "lid": Capabilities(magnets="anywhere"),
+    "block": Capabilities(magnets=block(seed=1)),
+    "stick": Capabilities(magnets=stick(seed=2)),
+    "lid": Capabilities(magnets=box_surface((0.12, 0.12, 0.01), seed=3)),
 }
 
 
@@ -389,7 +391,10 @@ def test_shipped_models_rank_real_objects(data_dir):
     names = ["Wooden_box", "Wooden_spatula", "Pen", "Red_mug"]
     capabilities = {
         "Wooden_box": Capabilities(magnets="anywhere"),
-        "Wooden_spatula": Capabilities(magnets="anywhere"),
+        # A magnet at one point of the spatula: steel to steel would not hold.
+        "Wooden_spatula": Capabilities(
+            magnets=read_points(folder / "clouds" / "Wooden_spatula.ply")[:1]
+        ),
         "Pen": Capabilities(pierces=True),
     }
     objects = [
