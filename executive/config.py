@@ -17,6 +17,9 @@ optional ``[sim]`` section for the simulated world::
     [sim]                 # defaults for --scene / --objects / --seed / --gui
     scene = "squeegee-demo"
 
+    [gripper]             # what the hand can hold (default: a Franka Panda's)
+    max_width = 0.075     # m, the widest cross-section the fingers close on
+
 Every device key but ``backend`` is the backend's own setting (see its module in
 ``drivers/``). A device without ``backend`` uses the one ``--backend`` implies:
 ``sim`` -> the "sim" backends; ``hardware`` -> the "zenoh" backends, when they are
@@ -37,12 +40,16 @@ except ModuleNotFoundError:  # Python 3.10: the same parser, as a package
     import tomli as tomllib
 
 from drivers.registry import DEVICE_KINDS
-from scorers.errors import ConfigError
+from scorers.errors import ConfigError, InputError
+from scorers.graspability import Gripper
 
 #: The --backend choices and the driver backend each implies for every device.
 BACKENDS: dict[str, str] = {"sim": "sim", "hardware": "zenoh"}
 #: Keys of the optional [sim] section.
 SIM_KEYS: tuple[str, ...] = ("scene", "action", "objects", "seed", "gui")
+#: Keys of the optional [gripper] section (scorers.graspability.Gripper's fields).
+GRIPPER_KEYS: tuple[str, ...] = ("max_width", "pad", "margin")
+SECTIONS: tuple[str, ...] = (*DEVICE_KINDS, "sim", "gripper")
 
 
 @dataclass(frozen=True)
@@ -51,6 +58,7 @@ class RobotConfig:
 
     devices: dict[str, dict[str, Any]]
     sim: dict[str, Any] = field(default_factory=dict)
+    gripper: Gripper = field(default_factory=Gripper)
     source: str = "defaults"
 
     def backend(self, kind: str) -> str:
@@ -88,11 +96,10 @@ def robot_config(
         raise ConfigError(f"unknown backend {backend!r} (known: {', '.join(BACKENDS)})")
     data = dict(data or {})
     where = source or "robot configuration"
-    unknown = sorted(set(data) - {*DEVICE_KINDS, "sim"})
+    unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise ConfigError(
-            f"{where}: unknown section(s) {', '.join(unknown)} "
-            f"(known: {', '.join((*DEVICE_KINDS, 'sim'))})"
+            f"{where}: unknown section(s) {', '.join(unknown)} (known: {', '.join(SECTIONS)})"
         )
     devices: dict[str, dict[str, Any]] = {}
     for kind in DEVICE_KINDS:
@@ -108,15 +115,32 @@ def robot_config(
             "(drivers/arm/zenoh.py, drivers/scio/zenoh.py, drivers/camera/zenoh.py) are not "
             "installed; use --backend sim, or a --config naming other backends"
         )
-    sim = data.get("sim", {})
-    if not isinstance(sim, Mapping):
-        raise ConfigError(f"{where}: [sim] must be a table of settings")
-    bad = sorted(set(sim) - set(SIM_KEYS))
+    sim = _section(data, "sim", SIM_KEYS, where)
+    gripper = _gripper(_section(data, "gripper", GRIPPER_KEYS, where), where)
+    return RobotConfig(devices=devices, sim=sim, gripper=gripper, source=source or "defaults")
+
+
+def _section(data: Mapping[str, Any], name: str, keys: tuple[str, ...], where: str) -> dict:
+    """An optional table whose keys must be among ``keys``."""
+    section = data.get(name, {})
+    if not isinstance(section, Mapping):
+        raise ConfigError(f"{where}: [{name}] must be a table of settings")
+    bad = sorted(set(section) - set(keys))
     if bad:
         raise ConfigError(
-            f"{where}: [sim] has unknown setting(s) {', '.join(bad)} (known: {', '.join(SIM_KEYS)})"
+            f"{where}: [{name}] has unknown setting(s) {', '.join(bad)} (known: {', '.join(keys)})"
         )
-    return RobotConfig(devices=devices, sim=dict(sim), source=source or "defaults")
+    return dict(section)
+
+
+def _gripper(settings: Mapping[str, Any], where: str) -> Gripper:
+    for key, value in settings.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where}: [gripper] {key} must be a number, got {value!r}")
+    try:
+        return Gripper(**{key: float(value) for key, value in settings.items()})
+    except InputError as error:
+        raise ConfigError(f"{where}: [gripper]: {error}") from None
 
 
 def load_robot_config(backend: str, path: str | Path | None = None) -> RobotConfig:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import Any, Protocol
 
@@ -38,6 +38,7 @@ from scorers.attachment import (
     phi_att,
 )
 from scorers.errors import ConfigError, InputError
+from scorers.graspability import Gripper, graspability
 from scorers.grasps import grasp_points
 from scorers.objectives import phi_cons, phi_cons_joint, phi_shape_independent, phi_subs
 
@@ -169,6 +170,12 @@ class Candidate:
     attachment_type: str | tuple[str, ...] | None = None
     attachment_points: tuple[AttachmentPoint, ...] = field(default_factory=tuple)
     feasible: bool = True
+    why_infeasible: str | None = None
+
+    @property
+    def held(self) -> str:
+        """The object the hand holds: the substitute, or a construction's last handle part."""
+        return self.objects[-1]
 
     def to_json(self, rank: int) -> dict[str, Any]:
         """The JSON record of ``executive rank`` (no NaN or inf: those become null)."""
@@ -185,6 +192,7 @@ class Candidate:
             ),
             "attachment_points": [point.to_json() for point in self.attachment_points],
             "feasible": self.feasible,
+            "why_infeasible": self.why_infeasible,
         }
 
 
@@ -339,12 +347,15 @@ def rank_candidates(
     m: int = 2,
     seed: int = 0,
     features: Mapping[str, np.ndarray] | None = None,
+    gripper: Gripper | None = None,
 ) -> list[Candidate]:
     """Score every candidate of ``mode`` and return them best first.
 
     Feasible candidates (finite score) come first by score, ties broken by their
     objective; candidates scored -inf follow with ``feasible=False``. ``features``
-    may hold precomputed ESF per object name.
+    may hold precomputed ESF per object name. With a ``gripper`` (and clouds in a frame
+    whose ``gripper.up`` is the table's normal), a candidate whose held object the
+    gripper cannot hold is infeasible too, and says why.
     """
     check_action(action)
     mode, strategy = Mode.parse(mode), Strategy.parse(strategy)
@@ -366,7 +377,25 @@ def rank_candidates(
         groups.append(_substitutes(scores))
     if constructions:
         groups.append(_constructions(action, objects, models, scores, strategy, m=m, seed=seed))
-    return _ordered(groups, objects, strategy)
+    ranking = _ordered(groups, objects, strategy)
+    if gripper is not None:
+        ranking = _holdable_first(ranking, objects, gripper)
+    return ranking
+
+
+def _holdable_first(
+    ranking: list[Candidate], objects: Sequence[ObservedObject], gripper: Gripper
+) -> list[Candidate]:
+    """Candidates whose held object cannot be grasped become infeasible (order kept)."""
+    held = {obj.name: graspability(obj.points, gripper) for obj in objects}
+    checked = []
+    for candidate in ranking:
+        grasp = held[candidate.held]
+        if candidate.feasible and not grasp.graspable:
+            reason = f"cannot hold {grasp.reason(candidate.held, gripper)}"
+            candidate = replace(candidate, score=-math.inf, feasible=False, why_infeasible=reason)
+        checked.append(candidate)
+    return sorted(checked, key=lambda c: not c.feasible)
 
 
 def _substitutes(scores: ObjectScores) -> _Scored:
@@ -461,16 +490,13 @@ def _candidates(group: _Scored, objects: Sequence[ObservedObject]) -> list[Candi
 
 
 def _with_score(candidate: Candidate, score: float) -> Candidate:
-    return Candidate(
-        kind=candidate.kind,
-        objects=candidate.objects,
-        score=score,
-        objective=candidate.objective,
-        terms=candidate.terms,
-        attachment_type=candidate.attachment_type,
-        attachment_points=candidate.attachment_points,
-        feasible=math.isfinite(score),
-    )
+    feasible = math.isfinite(score)
+    why = None
+    if not feasible:
+        attachment = candidate.terms.get("attachment")
+        unattachable = attachment is not None and attachment == -math.inf
+        why = "no way to attach the parts" if unattachable else "ruled out by the arbitration"
+    return replace(candidate, score=score, feasible=feasible, why_infeasible=why)
 
 
 def _sortable(value: float) -> float:

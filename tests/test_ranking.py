@@ -348,7 +348,9 @@ def test_json_record_has_no_infinities():
         "attachment_type",
         "attachment_points",
         "feasible",
+        "why_infeasible",
     }
+    assert all(r["why_infeasible"] == "no way to attach the parts" for r in infeasible)
 
 
 def test_bad_inputs_are_named():

@@ -167,16 +167,25 @@ class ScorersRanker:
 
     ``models`` default to the shipped ones (``ScoringModels.load()``), loaded on first
     use, on the worker thread, and kept for later runs; ``mode`` is "macgyver"
-    (substitutes and constructions), "construction" or "substitution".
+    (substitutes and constructions), "construction" or "substitution". ``gripper``
+    (``scorers.graspability.Gripper``; observations are in the world frame, z up) marks
+    candidates whose held object the hand cannot hold as infeasible; None skips that.
     """
 
     def __init__(
-        self, *, models: Any = None, mode: str = "macgyver", m: int = 2, seed: int = 0
+        self,
+        *,
+        models: Any = None,
+        mode: str = "macgyver",
+        m: int = 2,
+        seed: int = 0,
+        gripper: Any = None,
     ) -> None:
         self._models = models
         self._mode = mode
         self._m = m
         self._seed = seed
+        self._gripper = gripper
 
     def __call__(
         self, *, action: str, observations: Sequence[bb.Observation], strategy: str
@@ -203,4 +212,5 @@ class ScorersRanker:
             models=self._models,
             m=self._m,
             seed=self._seed,
+            gripper=self._gripper,
         )

@@ -81,6 +81,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-attempts", type=int, default=None, help="attempts before giving up (default: all)"
     )
+    parser.add_argument(
+        "--in-rank-order",
+        action="store_true",
+        help="try the ranking strictly in order (default: after a failure, candidates that "
+        "need the object it blamed go last)",
+    )
     parser.add_argument("--gui", action="store_true", help="open the simulator's window")
     parser.add_argument(
         "--config", type=Path, help="robot configuration TOML (see executive/config.py)"
@@ -310,12 +316,13 @@ def execute(
     try:
         root = create_macgyver_tree(
             action=args.action,
-            ranker=ScorersRanker(models=models, mode="macgyver"),
+            ranker=ScorersRanker(models=models, mode="macgyver", gripper=config.gripper),
             segmenter=make_segmenter(params, capabilities),
             max_attempts=args.max_attempts,
             scan_retries=2,
             scans_per_object=1,
             timeouts=Timeouts(),
+            postpone=not args.in_rank_order,
         )
         run = Run(
             root=root,

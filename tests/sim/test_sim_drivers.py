@@ -236,7 +236,7 @@ def test_robot_configuration(tmp_path) -> None:
     mixed = load_robot_config("sim", path)
     assert mixed.backend("arm") == "mock" and mixed.backend("camera") == "sim"
     assert mixed.sim == {"scene": "hit-demo"} and mixed.simulated
-    path.write_text("[gripper]\nbackend = 'sim'\n")
+    path.write_text("[lidar]\nbackend = 'sim'\n")
     with pytest.raises(ConfigError, match="unknown section"):
         load_robot_config("sim", path)
     path.write_text("[arm\n")

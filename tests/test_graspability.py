@@ -1,0 +1,104 @@
+"""Graspability: a top-down parallel gripper holds an object when some slice of its
+footprint is no wider than the fingers close on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from scorers.errors import InputError
+from scorers.graspability import Gripper, graspability
+from scorers.ranking import ObservedObject, rank_candidates
+from tests.test_ranking import box_surface, fake_models, spectrum, stick
+
+
+def disc(radius: float, thickness: float = 0.01, count: int = 2000, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    r = radius * np.sqrt(rng.uniform(0, 1, count))
+    angle = rng.uniform(0, 2 * np.pi, count)
+    z = rng.uniform(0, thickness, count)
+    return np.column_stack([r * np.cos(angle), r * np.sin(angle), z])
+
+
+def ring(outer: float, inner: float, count: int = 3000, seed: int = 0) -> np.ndarray:
+    points = disc(outer, count=count, seed=seed)
+    return points[np.hypot(points[:, 0], points[:, 1]) >= inner]
+
+
+@pytest.mark.parametrize(
+    ("name", "cloud", "expected"),
+    [
+        ("stick 30 x 2.5 cm", stick(), True),
+        ("block 10 x 5 cm", box_surface((0.10, 0.05, 0.05)), True),
+        ("box 12 x 9 cm", box_surface((0.12, 0.09, 0.05)), False),
+        ("plate 20 cm", disc(0.10), False),
+        ("coin 2.4 cm", disc(0.012), True),
+        ("ring 12 cm, 1 cm rim", ring(0.06, 0.05), False),
+    ],
+)
+def test_what_the_panda_can_hold(name, cloud, expected):
+    result = graspability(cloud)
+    print(f"{name}: narrowest slice {result.narrowest * 1000:.0f} mm -> {result.graspable}")
+    assert result.graspable is expected
+
+
+def test_the_reason_names_the_object_and_the_widths():
+    result = graspability(disc(0.10))
+    reason = result.reason("plastic_plate", Gripper())
+    assert "plastic_plate" in reason and "75 mm" in reason and "narrowest" in reason
+
+
+def test_a_wider_gripper_holds_more():
+    box = box_surface((0.12, 0.09, 0.05))
+    assert not graspability(box).graspable
+    assert graspability(box, Gripper(max_width=0.1)).graspable
+
+
+def test_up_is_the_tables_normal():
+    """A flat 12 x 9 cm box standing on edge (up = y) shows a thin footprint."""
+    box = box_surface((0.12, 0.01, 0.09))
+    assert not graspability(box, Gripper(up=(0.0, 1.0, 0.0))).graspable
+    assert graspability(box).graspable
+
+
+@settings(max_examples=25, deadline=None)
+@given(yaw=st.floats(0, 2 * np.pi), shift=st.floats(-1, 1))
+def test_turning_or_moving_on_the_table_changes_nothing(yaw, shift):
+    cloud = box_surface((0.2, 0.06, 0.03), seed=3)
+    base = graspability(cloud)
+    moved = Rotation.from_euler("z", yaw).apply(cloud) + [shift, -shift, 0.0]
+    turned = graspability(moved)
+    assert turned.graspable == base.graspable
+    assert turned.narrowest == pytest.approx(base.narrowest, abs=0.004)
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(InputError, match="finite"):
+        graspability(np.full((20, 3), np.nan))
+    with pytest.raises(InputError, match="max_width"):
+        Gripper(max_width=0)
+    with pytest.raises(InputError, match="up"):
+        Gripper(up=(0.0, 0.0, 0.0))
+    assert not graspability(stick()[:3]).graspable  # too few points to find a grasp
+
+
+def test_the_ranking_marks_what_the_hand_cannot_hold():
+    objects = [
+        ObservedObject("plate", disc(0.10), spectrum(0.9, 0.1)),
+        ObservedObject("stick", stick(seed=2), spectrum(0.6, 0.1)),
+    ]
+    ranking = rank_candidates("hit", objects, mode="substitution", models=fake_models())
+    assert all(c.feasible for c in ranking)
+    held = rank_candidates(
+        "hit", objects, mode="substitution", models=fake_models(), gripper=Gripper()
+    )
+    by_name = {c.objects: c for c in held}
+    print([(c.objects, c.feasible, c.why_infeasible) for c in held])
+    assert (
+        not by_name[("plate",)].feasible
+        and "cannot hold plate" in by_name[("plate",)].why_infeasible
+    )
+    assert by_name[("stick",)].feasible and held[0].objects == ("stick",)
