@@ -159,12 +159,32 @@ class RankingEntry:
         }
 
 
+#: What a failed attempt blames an object for: it could not be held ("hold"), or it was
+#: the working end (substitute or action part) of a tool that was built and did not work
+#: ("work").
+BlameRole = Literal["hold", "work"]
+
+
+@dataclass(frozen=True)
+class Blame:
+    """One object a failed attempt points at, and for what."""
+
+    role: BlameRole
+    object: str
+
+
 @dataclass(frozen=True)
 class AttemptOutcome:
-    """How the current candidate's attempt ended, as Build or Validate saw it."""
+    """How the current candidate's attempt ended, as Build or Validate saw it.
+
+    ``blame``: the object the failure points at, when one does (a pick that failed, an
+    action that ran and did not work); the ranking loop postpones candidates that need
+    that object in that role again.
+    """
 
     outcome: Outcome
     reason: str
+    blame: Blame | None = None
 
 
 @dataclass(frozen=True)

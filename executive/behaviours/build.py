@@ -92,6 +92,12 @@ class Build(DeviceSteps):
         if isinstance(error, DeviceFault):
             self.record_fault(error, stop_arm=True)
             reason = f"device fault during {reason}"
-        self.board.set(bb.ATTEMPT_OUTCOME, bb.AttemptOutcome(outcome="build_failed", reason=reason))
+        blame = None
+        if step.description.startswith("pick ") and self._candidate is not None:
+            blame = bb.Blame(role="hold", object=self._candidate.objects[-1])
+        self.board.set(
+            bb.ATTEMPT_OUTCOME,
+            bb.AttemptOutcome(outcome="build_failed", reason=reason, blame=blame),
+        )
         self.feedback_message = f"build failed: {reason}"
         return Status.FAILURE

@@ -7,7 +7,9 @@ would change mid-run, ``executive tree`` could not show it, and a monitor would 
 nodes appear. Here the tree is static: one attempt subtree (build, validate; on
 failure tear down), and this decorator feeds it the next candidate through the
 ``candidate`` key each time it fails. The attempt history is data (``attempts``), not
-structure. It stops at the first success, after ``max_attempts`` attempts, when the
+structure. After a failure the candidates not tried yet are re-ordered so that those
+needing an object the failure blamed come last (:mod:`executive.behaviours.postpone`).
+It stops at the first success, after ``max_attempts`` attempts, when the
 ranking is exhausted, or when a device fault was recorded (the arm was stopped).
 """
 
@@ -21,6 +23,7 @@ from py_trees.common import Status
 
 from executive import blackboard as bb
 from executive.behaviours.item_loop import ItemLoop
+from executive.behaviours.postpone import Suspects
 
 
 class TryInOrder(ItemLoop):
@@ -36,11 +39,14 @@ class TryInOrder(ItemLoop):
         name: str = "Try the ranking in order",
         child: py_trees.behaviour.Behaviour,
         max_attempts: int | None = None,
+        postpone: bool = True,
     ) -> None:
         if max_attempts is not None and max_attempts < 1:
             raise ValueError(f"max_attempts must be >= 1 or None, got {max_attempts}")
         super().__init__(name=name, child=child, source=bb.RANKING, target=bb.CANDIDATE)
         self.max_attempts = max_attempts
+        self.postpone = postpone
+        self.suspects = Suspects()
         self.board.register_key(key=bb.ATTEMPT_OUTCOME, access=py_trees.common.Access.WRITE)
         for key in (bb.ATTEMPTS, bb.SOLUTION, bb.END_REASON):
             self.board.register_key(key=key, access=py_trees.common.Access.WRITE)
@@ -50,6 +56,18 @@ class TryInOrder(ItemLoop):
     def describe(self, item: Any) -> str:
         """The candidate's label."""
         return item.label()
+
+    def initialise(self) -> None:
+        """A fresh ranking: nothing blamed yet."""
+        self.suspects = Suspects()
+        super().initialise()
+
+    def _postpone_suspects(self, outcome: bb.AttemptOutcome) -> None:
+        """Blame what the failure points at; re-order the candidates not tried yet."""
+        self.suspects.blame(outcome.blame)
+        if self.postpone:
+            done = self.items[: self.index + 1]
+            self.items = (*done, *self.suspects.reorder(self.items[self.index + 1 :]))
 
     def started_item(self, item: bb.RankingEntry) -> None:
         """A new candidate: clear the previous outcome, start its clock."""
@@ -84,6 +102,7 @@ class TryInOrder(ItemLoop):
                 outcome="failed", reason="the attempt failed after validation"
             )
         self._record(item, outcome=written.outcome, reason=written.reason)
+        self._postpone_suspects(written)
         tried = len(bb.get(self.board, bb.ATTEMPTS, ()))
         if bb.get(self.board, bb.FAULT) is not None:
             self.feedback_message = f"stopped by a device fault during {item.label()}"

@@ -55,8 +55,11 @@ class Validate(DeviceSteps):
         assert self._outcome is not None
         outcome = self._outcome
         verdict = "success" if outcome.success else "failed"
+        candidate: bb.RankingEntry = self.board.get(bb.CANDIDATE)
+        blame = None if outcome.success else bb.Blame(role="work", object=candidate.objects[0])
         self.board.set(
-            bb.ATTEMPT_OUTCOME, bb.AttemptOutcome(outcome=verdict, reason=outcome.reason)
+            bb.ATTEMPT_OUTCOME,
+            bb.AttemptOutcome(outcome=verdict, reason=outcome.reason, blame=blame),
         )
         self.feedback_message = f"{verdict}: {outcome.reason}"
         return Status.SUCCESS if outcome.success else Status.FAILURE

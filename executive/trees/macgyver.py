@@ -113,12 +113,15 @@ def create_macgyver_tree(
     scans_per_object: int = 1,
     keep: int | None = None,
     timeouts: Timeouts = Timeouts(),
+    postpone: bool = True,
 ) -> py_trees.behaviour.Behaviour:
     """The root of the macgyver tree for ``action`` (see the module docstring).
 
     ``ranker`` scores and arbitrates (``scorers.ranking.rank_candidates`` wrapped);
     ``max_attempts`` caps the attempts (None: try the whole ranking); ``keep`` caps
-    the ranking's length; ``scan_retries`` is how often a failed scan is retried.
+    the ranking's length; ``scan_retries`` is how often a failed scan is retried;
+    ``postpone`` (default) lets a failure postpone candidates that need the object it
+    blamed (False: strictly in rank order).
     """
     return py_trees.composites.Sequence(
         name=f"Macgyver {action}",
@@ -134,6 +137,10 @@ def create_macgyver_tree(
             ),
             Score(ranker=ranker, timeout=timeouts.rank),
             Arbitrate(keep=keep),
-            TryInOrder(child=create_attempt_subtree(timeouts=timeouts), max_attempts=max_attempts),
+            TryInOrder(
+                child=create_attempt_subtree(timeouts=timeouts),
+                max_attempts=max_attempts,
+                postpone=postpone,
+            ),
         ],
     )

@@ -93,6 +93,7 @@ def make_run(
     ranker: ScriptedRanker | None = None,
     segmenter: NamedSegmenter | None = None,
     handle_sigint: bool = False,
+    postpone: bool = True,
 ) -> Run:
     """A run of the macgyver tree; prints the tree's structure first."""
     root = create_macgyver_tree(
@@ -101,6 +102,7 @@ def make_run(
         segmenter=segmenter or NamedSegmenter(objects),
         max_attempts=max_attempts,
         timeouts=timeouts or Timeouts(),
+        postpone=postpone,
     )
     print(py_trees.display.unicode_tree(root))
     return Run(

@@ -7,7 +7,7 @@ import math
 from drivers.arm.mock import MockArm
 from drivers.errors import AttachmentImpossible, DeviceError, GraspFailed
 
-from . import RANKING, finish, make_run, mock_devices
+from . import RANKING, FakeCandidate, finish, make_run, mock_devices
 
 
 def _operations(arm: MockArm) -> list[str]:
@@ -133,3 +133,53 @@ def test_events_announce_each_attempt_in_order_even_within_one_tick() -> None:
         ("attempt_started", 3), ("attempt_ended", 3),
     ]  # fmt: skip
     assert report.success
+
+
+# -- postponing what a failure blamed ----------------------------------------------------
+
+SPONGE_FIRST = (
+    FakeCandidate(kind="substitute", objects=("sponge",), score=1.9),
+    FakeCandidate(kind="construction", objects=("sponge", "stick"), score=1.8, attachment="pierce"),
+    FakeCandidate(kind="substitute", objects=("spoon",), score=1.6),
+    FakeCandidate(
+        kind="construction", objects=("foam_strip", "stick"), score=1.5, attachment="pierce"
+    ),
+)
+
+
+def _tried(report) -> list[int]:
+    return [attempt.rank for attempt in report.attempts]
+
+
+def test_a_working_end_that_failed_is_tried_again_only_after_fresh_ideas() -> None:
+    postponed = finish(
+        make_run(
+            devices=mock_devices(arm=MockArm(successful_tools=["foam_strip+stick"])),
+            ranking=SPONGE_FIRST,
+        )
+    )
+    in_order = finish(
+        make_run(
+            devices=mock_devices(arm=MockArm(successful_tools=["foam_strip+stick"])),
+            ranking=SPONGE_FIRST,
+            postpone=False,
+        )
+    )
+    # The sponge did not work as a tool: the sponge on a stick waits behind the spoon.
+    assert _tried(postponed) == [1, 3, 4] and postponed.success
+    assert _tried(in_order) == [1, 2, 3, 4] and in_order.success
+
+
+def test_a_handle_the_hand_could_not_pick_is_postponed() -> None:
+    arm = MockArm(successful_tools=["spoon"])
+    arm.script.add("pick", key="stick", error=GraspFailed(target="stick", detail="too wide"))
+    ranking = (SPONGE_FIRST[1], SPONGE_FIRST[3], SPONGE_FIRST[2])
+    report = finish(make_run(devices=mock_devices(arm=arm), ranking=ranking))
+    # foam_strip+stick needs the stick in hand too: the spoon goes first.
+    assert _tried(report) == [1, 3] and report.success
+
+
+def test_postponed_candidates_are_still_tried_when_nothing_else_is_left() -> None:
+    report = finish(make_run(devices=mock_devices(arm=MockArm()), ranking=SPONGE_FIRST))
+    assert sorted(_tried(report)) == [1, 2, 3, 4] and not report.success
+    assert _tried(report) == [1, 3, 4, 2]

@@ -1,0 +1,46 @@
+"""Which candidate next: rank order, with candidates that lean on a blamed object postponed.
+
+A failed attempt tells more than "this candidate failed". When the action ran and did
+not work, the working end was most likely at fault (the coin's edge too thick to slide
+under the pancake fails the coin on tongs as surely as the coin on a stick); when the
+hand could not pick the handle, every candidate held by that handle will fail the same
+way. So after each failure the candidates still to try are re-ordered, stably: those
+that need a blamed object in the role it failed in go after all the others. Nothing is
+dropped, so a ranking is still tried to the end when nothing else works; only the order
+changes, and the attempt history keeps each candidate's original rank.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+from executive import blackboard as bb
+
+
+@dataclass
+class Suspects:
+    """The objects failed attempts blamed, by role."""
+
+    working_ends: set[str] = field(default_factory=set)
+    unholdable: set[str] = field(default_factory=set)
+
+    def blame(self, blame: bb.Blame | None) -> None:
+        """Remember one failure's blame (None: it pointed at nothing in particular)."""
+        if blame is None:
+            return
+        target = self.working_ends if blame.role == "work" else self.unholdable
+        target.add(blame.object)
+
+    def suspected(self, candidate: bb.RankingEntry) -> bool:
+        """Whether ``candidate`` needs a blamed object in the role it was blamed for."""
+        return (
+            candidate.objects[0] in self.working_ends or candidate.objects[-1] in self.unholdable
+        )
+
+    def reorder(self, remaining: Iterable[bb.RankingEntry]) -> list[bb.RankingEntry]:
+        """``remaining`` with the unsuspected first, each group in its original order."""
+        remaining = list(remaining)
+        fresh = [c for c in remaining if not self.suspected(c)]
+        return fresh + [c for c in remaining if self.suspected(c)]
+
