@@ -28,12 +28,12 @@ class Gripper:
     ``max_width`` (m): the widest cross-section the fingers close on (a Panda opens
     80 mm and holds up to about 75 mm); ``pad`` (m): the width of the band a finger pad
     covers along the object; ``margin``: the fraction of the object's length at each end
-    where no grasp is tried; ``up``: the table's normal in the cloud's frame.
+    where no grasp is tried (a grasp there holds a thin sliver: a lid by its rim slips); ``up``: the table's normal in the cloud's frame.
     """
 
     max_width: float = 0.075
     pad: float = 0.016
-    margin: float = 0.1
+    margin: float = 0.2
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:

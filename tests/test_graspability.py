@@ -35,6 +35,8 @@ def ring(outer: float, inner: float, count: int = 3000, seed: int = 0) -> np.nda
         ("block 10 x 5 cm", box_surface((0.10, 0.05, 0.05)), True),
         ("box 12 x 9 cm", box_surface((0.12, 0.09, 0.05)), False),
         ("plate 20 cm", disc(0.10), False),
+        ("lid 10 cm (not by its rim)", disc(0.05), False),
+        ("card 9 x 6 cm", box_surface((0.09, 0.06, 0.002)), True),
         ("coin 2.4 cm", disc(0.012), True),
         ("ring 12 cm, 1 cm rim", ring(0.06, 0.05), False),
     ],
