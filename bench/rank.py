@@ -65,8 +65,8 @@ class Timed:
 def time_ranking(objects, models: ScoringModels, strategy: str) -> tuple[float, ...]:
     """(total s, ESF s, ESF calls, grasp search s, candidates) of one ranking from scratch."""
     timed = Timed(models.features)
-    grasps = Timed(ranking_module.grasp_points)
-    ranking_module.grasp_points = grasps
+    grasps = Timed(ranking_module.grasp_sites)
+    ranking_module.grasp_sites = grasps
     scoring = ScoringModels(
         material=models.material,
         pierce=models.pierce,
@@ -79,7 +79,7 @@ def time_ranking(objects, models: ScoringModels, strategy: str) -> tuple[float, 
     try:
         ranking = rank_candidates("hit", objects, strategy=strategy, models=scoring)
     finally:
-        ranking_module.grasp_points = grasps.features
+        ranking_module.grasp_sites = grasps.features
     total = time.perf_counter() - start
     return total, timed.seconds, timed.calls, grasps.seconds, len(ranking)
 

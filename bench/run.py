@@ -1,7 +1,7 @@
 """End-to-end simulated runs: seeded random scenes per action, success rate, attempts, wall time.
 
 Run: ``python bench/run.py [--actions hit,scoop] [--scenes 10] [--objects 10]
-[--max-attempts K] [--strategy direct]``. Each run is ``executive run --action A
+[--max-attempts K] [--strategy direct] [--in-rank-order]``. Each run is ``executive run --action A
 --objects N --seed S`` (seeds 0..scenes-1): a fresh simulated world with N random
 objects (no ready-made substitute among them, so the tool must be built), the real
 ranker, the whole tree. Per action it prints the success rate, the mean attempts of
@@ -45,12 +45,22 @@ class RunResult:
     details: tuple[str, ...] = ()
 
 
-def one_run(action: str, seed: int, *, objects: int, max_attempts: int | None, strategy: str):
+def one_run(
+    action: str,
+    seed: int,
+    *,
+    objects: int,
+    max_attempts: int | None,
+    strategy: str,
+    in_rank_order: bool = False,
+):
     """``executive run`` on one random scene; errors count as failed runs."""
     parser = argparse.ArgumentParser()
     run_command.add_arguments(parser)
     argv = ["--action", action, "--objects", str(objects), "--seed", str(seed)]
-    argv += ["--strategy", strategy]
+    argv += ["--strategy", strategy, "--no-publish", "--no-record"]
+    if in_rank_order:
+        argv.append("--in-rank-order")
     if max_attempts is not None:
         argv += ["--max-attempts", str(max_attempts)]
     args = parser.parse_args(argv)
@@ -91,6 +101,9 @@ def main() -> None:
     parser.add_argument("--objects", type=int, default=10, help="objects per scene")
     parser.add_argument("--max-attempts", type=int, default=None)
     parser.add_argument("--strategy", default="direct", choices=run_command.STRATEGIES)
+    parser.add_argument(
+        "--in-rank-order", action="store_true", help="no postponing of blamed objects"
+    )
     args = parser.parse_args()
     actions = [name.strip() for name in args.actions.split(",") if name.strip()]
     unknown = sorted(set(actions) - set(run_command.RUN_ACTIONS))
@@ -106,6 +119,7 @@ def main() -> None:
                 objects=args.objects,
                 max_attempts=args.max_attempts,
                 strategy=args.strategy,
+                in_rank_order=args.in_rank_order,
             )
             results.append(result)
             verdict = "success" if result.success else "failed "

@@ -161,9 +161,11 @@ def catalogue_capabilities(session: SimSession) -> dict[str, Any]:
             elif capabilities.magnets:
                 local = np.array([obj.point(ref) for ref in capabilities.magnets], dtype=float)
                 magnets = obj.to_world(local)
+            grasp = capabilities.grasp
             found[name] = Capabilities(
                 pierces=capabilities.pierce is not None,
-                grasps=capabilities.grasp is not None,
+                grasps=grasp is not None,
                 magnets=magnets,
+                grasp_opening=None if grasp is None else grasp.opening,
             )
     return found

@@ -11,7 +11,8 @@ For a construction ``(action_part, handle)`` aligned to a canonical tool
      handle goes in exactly at P, so A = P, with a penalty alpha = 0.5 because
      piercing damages the part and holds less well;
    - grasp: the handle grasps (pliers, tongs). A is the grasp cluster centre on the
-     action part nearest to P (:mod:`scorers.grasps`); alpha = 0;
+     action part nearest to P (:mod:`scorers.grasps`) among those no wider than the
+     tool's jaws open (``grasp_opening``, when known); alpha = 0;
    - magnetic: both objects are magnetic, at known points of their own cloud (they
      carry magnets there) or "anywhere" on their surface (ferromagnetic steel), and at
      least one of them carries a real magnet: two pieces of plain steel do not hold.
@@ -58,7 +59,7 @@ PIERCEABLE_THRESHOLD = 0.5
 # Point pairs within this distance of the closest pair count as "the closest points".
 CLOSEST_TOLERANCE = 0.005
 ANYWHERE = "anywhere"
-_CAPABILITY_KEYS = ("pierces", "grasps", "magnets")
+_CAPABILITY_KEYS = ("pierces", "grasps", "magnets", "grasp_opening")
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,7 @@ class Capabilities:
     pierces: bool = False
     grasps: bool = False
     magnets: str | np.ndarray | None = None
+    grasp_opening: float | None = None  # m, how far a grasping tool's jaws open
 
     @property
     def has_magnets(self) -> bool:
@@ -137,7 +139,19 @@ def _parse_entry(entry: Any, where: str) -> Capabilities:
         if not isinstance(value, bool):
             raise InputError(f"{where}: '{key}' must be true or false, got {value!r}")
         flags[key] = value
-    return Capabilities(**flags, magnets=_parse_magnets(entry.get("magnets"), where))
+    opening = entry.get("grasp_opening")
+    if opening is not None:
+        valid = isinstance(opening, int | float) and not isinstance(opening, bool)
+        if not valid or not math.isfinite(opening) or opening <= 0:
+            raise InputError(
+                f"{where}: 'grasp_opening' must be a positive number of metres, got {opening!r}"
+            )
+        if not flags.get("grasps"):
+            raise InputError(f"{where}: 'grasp_opening' is for objects that grasp (grasps: true)")
+        opening = float(opening)
+    return Capabilities(
+        **flags, magnets=_parse_magnets(entry.get("magnets"), where), grasp_opening=opening
+    )
 
 
 def _parse_magnets(value: Any, where: str) -> str | np.ndarray | None:
@@ -162,7 +176,8 @@ class PartGeometry:
     """What the attachment score needs to know about one object.
 
     ``points`` is (a subsample of) its cloud in its own frame; ``grasp_points`` the
-    centres of its grasp clusters (own frame), None when nobody can grasp it.
+    centres of its grasp clusters (own frame), None when nobody can grasp it;
+    ``grasp_widths`` how wide each of them is (None: unknown, any jaws fit).
     """
 
     name: str
@@ -170,6 +185,15 @@ class PartGeometry:
     capabilities: Capabilities = NO_CAPABILITIES
     pierceable: bool = False
     grasp_points: np.ndarray | None = None
+    grasp_widths: np.ndarray | None = None
+
+    def grasps_within(self, opening: float | None) -> np.ndarray:
+        """The grasp centres (own frame) jaws opening ``opening`` can take (None: all)."""
+        if self.grasp_points is None:
+            return np.zeros((0, 3))
+        if opening is None or self.grasp_widths is None:
+            return self.grasp_points
+        return self.grasp_points[self.grasp_widths <= opening]
 
 
 @dataclass(frozen=True)
@@ -245,8 +269,9 @@ def joint_options(near: AlignedPart, far: AlignedPart, target: np.ndarray) -> li
     if handle.capabilities.pierces and part.pierceable:
         points = (near.own(target), far.own(target))
         options.append(_JointOption(AttachmentType.PIERCE, ALPHA[AttachmentType.PIERCE], points))
-    if handle.capabilities.grasps and part.grasp_points is not None and len(part.grasp_points):
-        grasps = near.pose.to_tool(part.grasp_points)
+    within = part.grasps_within(handle.capabilities.grasp_opening)
+    if handle.capabilities.grasps and len(within):
+        grasps = near.pose.to_tool(within)
         held = grasps[np.argmin(np.linalg.norm(grasps - target, axis=1))]
         raw = ALPHA[AttachmentType.GRASP] + float(np.linalg.norm(target - held))
         options.append(_JointOption(AttachmentType.GRASP, raw, (near.own(held), far.own(target))))

@@ -82,10 +82,14 @@ class Grasp:
 
 @dataclass(frozen=True)
 class GraspCluster:
-    """Grasps close to each other: one place to hold the part."""
+    """Grasps close to each other: one place to hold the part.
+
+    ``width`` is the narrowest of its grasps' widths: the least a gripper there must open.
+    """
 
     center: np.ndarray
     size: int
+    width: float = 0.0
 
 
 def estimate_normals(points: np.ndarray, *, neighbours: int = 12) -> np.ndarray:
@@ -246,9 +250,12 @@ def cluster_grasps(
         labels = fcluster(
             linkage(positions, method="complete"), t=2.0 * radius, criterion="distance"
         )
+    widths = np.array([grasp.width for grasp in grasps])
     clusters = [
         GraspCluster(
-            center=positions[labels == label].mean(axis=0), size=int((labels == label).sum())
+            center=positions[labels == label].mean(axis=0),
+            size=int((labels == label).sum()),
+            width=float(widths[labels == label].min()),
         )
         for label in np.unique(labels)
     ]
@@ -256,14 +263,32 @@ def cluster_grasps(
     return sorted(clusters, key=lambda cluster: -cluster.size)
 
 
+@dataclass(frozen=True)
+class GraspSites:
+    """Where a part can be held: cluster centres (k, 3) and the width (k,) each needs."""
+
+    centres: np.ndarray
+    widths: np.ndarray
+
+
+def grasp_sites(
+    points: np.ndarray, *, seed: int = 0, hand: HandGeometry | None = None
+) -> GraspSites:
+    """The antipodal grasp clusters on a part (none if it cannot be held)."""
+    clusters = cluster_grasps(antipodal_grasps(grasp_candidates(points, hand=hand, seed=seed)))
+    if not clusters:
+        return GraspSites(np.zeros((0, 3)), np.zeros(0))
+    return GraspSites(
+        np.stack([cluster.center for cluster in clusters]),
+        np.array([cluster.width for cluster in clusters]),
+    )
+
+
 def grasp_points(
     points: np.ndarray, *, seed: int = 0, hand: HandGeometry | None = None
 ) -> np.ndarray:
     """Centres (k, 3) of the antipodal grasp clusters on a part; (0, 3) if it cannot be held."""
-    clusters = cluster_grasps(antipodal_grasps(grasp_candidates(points, hand=hand, seed=seed)))
-    if not clusters:
-        return np.zeros((0, 3))
-    return np.stack([cluster.center for cluster in clusters])
+    return grasp_sites(points, seed=seed, hand=hand).centres
 
 
 def _checked(points: np.ndarray) -> np.ndarray:

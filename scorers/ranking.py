@@ -39,7 +39,7 @@ from scorers.attachment import (
 )
 from scorers.errors import ConfigError, InputError
 from scorers.graspability import Gripper, graspability
-from scorers.grasps import grasp_points
+from scorers.grasps import grasp_sites
 from scorers.objectives import phi_cons, phi_cons_joint, phi_shape_independent, phi_subs
 
 N_WAVELENGTHS = 331
@@ -278,6 +278,7 @@ def _geometries(
         points = obj.points
         if len(points) > GEOMETRY_POINTS:
             points = points[rng.choice(len(points), GEOMETRY_POINTS, replace=False)]
+        sites = grasp_sites(obj.points, seed=seed) if held else None
         geometries.append(
             PartGeometry(
                 name=obj.name,
@@ -286,7 +287,8 @@ def _geometries(
                 pierceable=bool(
                     pierceable is not None and pierceable[index] >= PIERCEABLE_THRESHOLD
                 ),
-                grasp_points=grasp_points(obj.points, seed=seed) if held else None,
+                grasp_points=None if sites is None else sites.centres,
+                grasp_widths=None if sites is None else sites.widths,
             )
         )
     return geometries

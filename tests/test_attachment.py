@@ -23,7 +23,7 @@ from scorers.attachment import (
     target_point,
 )
 from scorers.errors import InputError
-from scorers.grasps import grasp_points
+from scorers.grasps import grasp_points, grasp_sites
 from tests.test_ranking import block, box_surface, hammer_cloud, stick
 
 TOOL = CanonicalTool.from_cloud(hammer_cloud(), action="hit")
@@ -165,6 +165,24 @@ def test_grasp_attachment_uses_the_nearest_grasp_cluster():
     assert farther.raw > result.raw
 
 
+def test_jaws_take_only_the_grasps_no_wider_than_they_open():
+    part = stick(length=0.2, width=0.03, seed=5)
+    sites = grasp_sites(part)
+    print("grasp widths (mm):", np.round(sites.widths * 1000, 1))
+    assert len(sites.widths) == len(sites.centres) >= 2
+    assert (sites.widths > 0.02).all() and (sites.widths < 0.06).all()  # a 3 cm stick
+
+    def joined(opening):
+        tongs = Capabilities(grasps=True, grasp_opening=opening)
+        head = PartGeometry("stick", part, grasp_points=sites.centres, grasp_widths=sites.widths)
+        handle = placed("pliers", stick(seed=2), tongs, role="handle")
+        return attach([AlignedPart(head, head_pose(part, TOOL)), handle])
+
+    assert joined(None).types == (AttachmentType.GRASP,)  # unknown opening: any jaws
+    assert joined(0.08).types == (AttachmentType.GRASP,)
+    assert not joined(0.015).feasible  # pliers opening 15 mm cannot take a 3 cm stick
+
+
 def test_grasp_is_infeasible_on_a_part_too_big_to_hold():
     big = box_surface((0.3, 0.3, 0.3), count=3000, seed=6)
     assert len(grasp_points(big)) == 0  # 30 cm across; the hand opens 10 cm
@@ -204,7 +222,7 @@ def test_phi_att_normalisation():
 # -- capabilities --------------------------------------------------------------------
 
 EXAMPLE = {
-    "tongs": {"grasps": True},
+    "tongs": {"grasps": True, "grasp_opening": 0.06},
     "screwdriver_large": {"pierces": True},
     "red_cylinder": {"magnets": "anywhere"},
     "plate": {"magnets": [[0.01, 0.0, 0.02]]},
@@ -216,6 +234,8 @@ def test_capabilities_parse_the_documented_example(tmp_path):
     path.write_text(json.dumps(EXAMPLE))
     parsed = load_capabilities(path, objects=[*EXAMPLE, "spoon"])
     assert parsed["tongs"].grasps and not parsed["tongs"].pierces
+    assert parsed["tongs"].grasp_opening == pytest.approx(0.06)
+    assert parsed["screwdriver_large"].grasp_opening is None
     assert parsed["screwdriver_large"].pierces
     assert parsed["red_cylinder"].magnets == "anywhere"
     assert parsed["plate"].magnets == pytest.approx(np.array([[0.01, 0.0, 0.02]]))
@@ -233,6 +253,9 @@ def test_capabilities_parse_the_documented_example(tmp_path):
         ({"plate": {"magnets": "everywhere"}}, "magnets"),
         ({"plate": {"magnets": []}}, "magnets"),
         ([1, 2], "expected a JSON object"),
+        ({"tongs": {"grasps": True, "grasp_opening": -1}}, "'grasp_opening' must be a positive"),
+        ({"tongs": {"grasps": True, "grasp_opening": "wide"}}, "'grasp_opening' must be"),
+        ({"plate": {"grasp_opening": 0.02}}, "'grasp_opening' is for objects that grasp"),
     ],
 )
 def test_capability_errors_name_the_problem(data, message):

@@ -226,6 +226,7 @@ def test_catalogue_capabilities_are_in_the_world_frame(devices: Devices) -> None
     assert not capabilities["foam_strip"].pierces
     assert capabilities["steel_plate"].magnets == "anywhere"
     assert capabilities["wooden_dowel_long"].magnets is None
+    assert capabilities["steel_plate"].grasp_opening is None
 
 
 def test_robot_configuration(tmp_path) -> None:
