@@ -25,6 +25,7 @@ COMMAND_MODULES: list[str] = [
     "executive.commands.material",
     "executive.commands.rank",
     "executive.commands.train",
+    "executive.commands.bench",
     "executive.commands.features",
     "executive.commands.segment",
     "executive.commands.tree",

@@ -1,0 +1,91 @@
+"""The construction benchmark: where the known-good (action part, handle) lands.
+
+Every construction set is ranked in construction mode (Phi_cons = phi_shape +
+phi_mat + phi_att, independent shape scoring, through ``rank_candidates``). The
+ablations re-sort the same candidates by a subset of their terms:
+
+- shape only, shape + material: attachment ignored, so every configuration is
+  ranked, infeasible ones included;
+- shape + attachment, shape + material + attachment (the full objective): candidates
+  with no possible attachment (phi_att = -inf) are out, so a truth that cannot be
+  attached is not completed;
+- random: the truth's rank under 200 seeded random orders of all configurations.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from executive.bench.metrics import index_of, random_ranks, rank_of, summarize_ranks
+from executive.bench.parallel import WorkerState
+from executive.bench.recorded import CONSTRUCTION, BenchSet
+from scorers.ranking import Candidate, rank_candidates
+
+KIND = CONSTRUCTION
+FULL = "shape + material + attachment"
+CONDITIONS = ("shape only", "shape + attachment", "shape + material", FULL, "random")
+# The paper's figures for the full objective.
+PAPER = {FULL: {"completion": 96.67, "average_rank": 5.84, "hit5": 67.0, "rank_percent": 5.72}}
+
+
+def condition_scores(ranking: list[Candidate]) -> dict[str, np.ndarray]:
+    """Each deterministic condition's score of every candidate (-inf: left out)."""
+    shape = np.array([c.terms["shape"] for c in ranking], dtype=np.float64)
+    material = np.array([c.terms["material"] for c in ranking], dtype=np.float64)
+    attachment = np.array(
+        [-np.inf if c.terms["attachment"] is None else c.terms["attachment"] for c in ranking],
+        dtype=np.float64,
+    )
+    return {
+        "shape only": shape,
+        "shape + attachment": shape + attachment,
+        "shape + material": shape + material,
+        FULL: np.array([c.score for c in ranking], dtype=np.float64),
+    }
+
+
+def evaluate(state: WorkerState, bench_set: BenchSet) -> dict[str, Any]:
+    """Rank one set and the truth's rank under every condition."""
+    features, esf_seconds = state.features(bench_set.objects)
+    start = time.perf_counter()
+    ranking = rank_candidates(
+        bench_set.action,
+        state.dataset.members(bench_set),
+        mode="construction",
+        models=state.models,
+        m=len(bench_set.truth),
+        seed=state.options.esf_seed,
+        features=features,
+    )
+    seconds = time.perf_counter() - start
+    truth = index_of(ranking, bench_set.truth)
+    ranks = {name: [rank_of(scores, truth)] for name, scores in condition_scores(ranking).items()}
+    ranks["random"] = random_ranks(len(ranking), state.rng(bench_set))
+    return {
+        **bench_set.to_json(),
+        "n_candidates": len(ranking),
+        "n_feasible": sum(c.feasible for c in ranking),
+        "seconds": seconds,
+        "esf_seconds": esf_seconds,
+        "ranks": ranks,
+        "ranking": [c.to_json(rank) for rank, c in enumerate(ranking, 1)],
+    }
+
+
+def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Metrics per condition and per action, plus the mean seconds per set."""
+    summary = summarize_ranks(records, CONDITIONS)
+    summary["sets"] = len(records)
+    summary["mean_seconds"] = _mean_seconds(records)
+    summary["mean_seconds_per_action"] = {
+        action: _mean_seconds([r for r in records if r["action"] == action])
+        for action in summary["per_action"]
+    }
+    return summary
+
+
+def _mean_seconds(records: list[dict[str, Any]]) -> float:
+    return round(float(np.mean([r["seconds"] for r in records])), 4) if records else 0.0
