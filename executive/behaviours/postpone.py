@@ -34,13 +34,10 @@ class Suspects:
 
     def suspected(self, candidate: bb.RankingEntry) -> bool:
         """Whether ``candidate`` needs a blamed object in the role it was blamed for."""
-        return (
-            candidate.objects[0] in self.working_ends or candidate.objects[-1] in self.unholdable
-        )
+        return candidate.objects[0] in self.working_ends or candidate.objects[-1] in self.unholdable
 
     def reorder(self, remaining: Iterable[bb.RankingEntry]) -> list[bb.RankingEntry]:
         """``remaining`` with the unsuspected first, each group in its original order."""
         remaining = list(remaining)
         fresh = [c for c in remaining if not self.suspected(c)]
         return fresh + [c for c in remaining if self.suspected(c)]
-
