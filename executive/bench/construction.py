@@ -14,15 +14,15 @@ ablations re-sort the same candidates by a subset of their terms:
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
 
-from executive.bench.metrics import index_of, random_ranks, rank_of, summarize_ranks
+from executive.bench.metrics import summarize_ranks
 from executive.bench.parallel import WorkerState
+from executive.bench.ranked import mean_seconds, ranked_set_record
 from executive.bench.recorded import CONSTRUCTION, BenchSet
-from scorers.ranking import Candidate, rank_candidates
+from scorers.ranking import Candidate
 
 KIND = CONSTRUCTION
 FULL = "shape + material + attachment"
@@ -49,43 +49,19 @@ def condition_scores(ranking: list[Candidate]) -> dict[str, np.ndarray]:
 
 def evaluate(state: WorkerState, bench_set: BenchSet) -> dict[str, Any]:
     """Rank one set and the truth's rank under every condition."""
-    features, esf_seconds = state.features(bench_set.objects)
-    start = time.perf_counter()
-    ranking = rank_candidates(
-        bench_set.action,
-        state.dataset.members(bench_set),
-        mode="construction",
-        models=state.models,
-        m=len(bench_set.truth),
-        seed=state.options.esf_seed,
-        features=features,
+    ranking, record = ranked_set_record(
+        state, bench_set, mode="construction", conditions=condition_scores, m=len(bench_set.truth)
     )
-    seconds = time.perf_counter() - start
-    truth = index_of(ranking, bench_set.truth)
-    ranks = {name: [rank_of(scores, truth)] for name, scores in condition_scores(ranking).items()}
-    ranks["random"] = random_ranks(len(ranking), state.rng(bench_set))
-    return {
-        **bench_set.to_json(),
-        "n_candidates": len(ranking),
-        "n_feasible": sum(c.feasible for c in ranking),
-        "seconds": seconds,
-        "esf_seconds": esf_seconds,
-        "ranks": ranks,
-        "ranking": [c.to_json(rank) for rank, c in enumerate(ranking, 1)],
-    }
+    return {**record, "n_feasible": sum(c.feasible for c in ranking)}
 
 
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     """Metrics per condition and per action, plus the mean seconds per set."""
     summary = summarize_ranks(records, CONDITIONS)
     summary["sets"] = len(records)
-    summary["mean_seconds"] = _mean_seconds(records)
+    summary["mean_seconds"] = mean_seconds(records)
     summary["mean_seconds_per_action"] = {
-        action: _mean_seconds([r for r in records if r["action"] == action])
+        action: mean_seconds([r for r in records if r["action"] == action])
         for action in summary["per_action"]
     }
     return summary
-
-
-def _mean_seconds(records: list[dict[str, Any]]) -> float:
-    return round(float(np.mean([r["seconds"] for r in records])), 4) if records else 0.0

@@ -226,3 +226,12 @@ def _records(
         workers, initializer=_init_worker, initargs=(dataset, options, material_table)
     ) as pool:
         yield from pool.imap_unordered(_evaluate, pending)
+
+
+def checkpoint_path(resume: Path | None, json_path: Path | None) -> tuple[Path | None, bool]:
+    """(checkpoint, whether it is the default one beside --json FILE, removed when done)."""
+    if resume is not None:
+        return resume, False
+    if json_path is not None:
+        return json_path.with_name(json_path.stem + ".partial.jsonl"), True
+    return None, False

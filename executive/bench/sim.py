@@ -33,6 +33,7 @@ from typing import Any
 
 from rich.text import Text
 
+from executive.bench import parallel
 from executive.bench.report import TableData
 from executive.bench.sim_trials import SceneResult, SceneSpec
 from executive.output import Output
@@ -390,7 +391,7 @@ def run(args: argparse.Namespace, out: Output) -> int:
     if args.json_file == STDOUT:
         out = Output(json_mode=True, verbosity=out.verbosity)
     json_path = None if args.json_file in (None, STDOUT) else Path(args.json_file)
-    checkpoint, temporary = checkpoint_path(args.resume, json_path)
+    checkpoint, temporary = parallel.checkpoint_path(args.resume, json_path)
     started = time.perf_counter()
     records = run_scenes(
         specs, header=checkpoint_header(args), workers=args.workers, checkpoint=checkpoint, out=out
@@ -446,15 +447,6 @@ def run(args: argparse.Namespace, out: Output) -> int:
         f"{per_scene:.0f} s per scene in a worker)"
     )
     return 0
-
-
-def checkpoint_path(resume: Path | None, json_path: Path | None) -> tuple[Path | None, bool]:
-    """(checkpoint, whether it is the default one beside --json FILE, removed when done)."""
-    if resume is not None:
-        return resume, False
-    if json_path is not None:
-        return json_path.with_name(json_path.stem + ".partial.jsonl"), True
-    return None, False
 
 
 def write_plot(

@@ -9,20 +9,20 @@ under 200 seeded random orders (its expectation with 10 objects: hit@1 10 %, hit
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
 
-from executive.bench.metrics import index_of, random_ranks, rank_of, summarize_ranks
+from executive.bench.metrics import summarize_ranks
 from executive.bench.parallel import WorkerState
+from executive.bench.ranked import mean_seconds, ranked_set_record
 from executive.bench.recorded import SUBSTITUTION, BenchSet
-from scorers.ranking import Candidate, rank_candidates
+from scorers.ranking import Candidate
 
 KIND = SUBSTITUTION
 COMBINED = "shape + material"
 CONDITIONS = ("shape only", "material only", COMBINED, "random")
-# The paper's figures (bench/substitution.py's table): hit@1 %, hit@5 %, average rank.
+# The paper's figures: hit@1 %, hit@5 %, average rank.
 PAPER = {
     COMBINED: {"hit1": 53.0, "hit5": 86.0, "average_rank": 2.0},
     "shape only": {"hit1": 28.0, "hit5": 67.0},
@@ -42,35 +42,15 @@ def condition_scores(ranking: list[Candidate]) -> dict[str, np.ndarray]:
 
 def evaluate(state: WorkerState, bench_set: BenchSet) -> dict[str, Any]:
     """Rank one set's objects as substitutes and the truth's rank under every condition."""
-    features, esf_seconds = state.features(bench_set.objects)
-    start = time.perf_counter()
-    ranking = rank_candidates(
-        bench_set.action,
-        state.dataset.members(bench_set),
-        mode="substitution",
-        models=state.models,
-        seed=state.options.esf_seed,
-        features=features,
+    _, record = ranked_set_record(
+        state, bench_set, mode="substitution", conditions=condition_scores
     )
-    seconds = time.perf_counter() - start
-    truth = index_of(ranking, bench_set.truth)
-    ranks = {name: [rank_of(scores, truth)] for name, scores in condition_scores(ranking).items()}
-    ranks["random"] = random_ranks(len(ranking), state.rng(bench_set))
-    return {
-        **bench_set.to_json(),
-        "n_candidates": len(ranking),
-        "seconds": seconds,
-        "esf_seconds": esf_seconds,
-        "ranks": ranks,
-        "ranking": [c.to_json(rank) for rank, c in enumerate(ranking, 1)],
-    }
+    return record
 
 
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     """hit@1, hit@5 and average rank per condition and per action."""
     summary = summarize_ranks(records, CONDITIONS)
     summary["sets"] = len(records)
-    summary["mean_seconds"] = (
-        round(float(np.mean([r["seconds"] for r in records])), 4) if records else 0.0
-    )
+    summary["mean_seconds"] = mean_seconds(records)
     return summary

@@ -16,7 +16,13 @@ from pathlib import Path
 from rich.text import Text
 
 from executive.bench import holdout, plots, report
-from executive.bench.parallel import BenchOptions, bench_module, read_checkpoint, run_sets
+from executive.bench.parallel import (
+    BenchOptions,
+    bench_module,
+    checkpoint_path,
+    read_checkpoint,
+    run_sets,
+)
 from executive.bench.recorded import SET_KINDS, load_dataset
 from executive.output import Output
 from scorers.errors import ConfigError, InputError
@@ -156,7 +162,7 @@ def run_recorded(args: argparse.Namespace, out: Output) -> int:
         raise InputError(f"{dataset.root}: no {which}{kind} sets")
     material = holdout.resolve_mode(args.material, dataset)
     options = BenchOptions(kind, seed=args.seed, esf_seed=args.esf_seed, material=material)
-    checkpoint, temporary = _checkpoint_path(args.resume, json_path)
+    checkpoint, temporary = checkpoint_path(args.resume, json_path)
     done = read_checkpoint(checkpoint, options.header(dataset))
     table = None
     pending = [bench_set for bench_set in sets if bench_set.id not in done]
@@ -204,15 +210,6 @@ def run_recorded(args: argparse.Namespace, out: Output) -> int:
     plots.plot_summary(kind, summary, module.CONDITIONS, module.PAPER, plot)
     out.info(f"plot: {plot}  ({elapsed:.1f} s in all)")
     return 0
-
-
-def _checkpoint_path(resume: Path | None, json_path: Path | None) -> tuple[Path | None, bool]:
-    """(checkpoint, whether it is the default one beside --json, removed when done)."""
-    if resume is not None:
-        return resume, False
-    if json_path is not None:
-        return json_path.with_name(json_path.stem + ".partial.jsonl"), True
-    return None, False
 
 
 def _print_tables(out: Output, tables: list[report.TableData], args: argparse.Namespace) -> None:
