@@ -18,7 +18,7 @@ import sys
 import textwrap
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,6 +57,7 @@ from executive.trees.run_loop import Run, RunReport
 from scorers.errors import ConfigError
 from scorers.segmentation import CameraIntrinsics, RGBDFrame
 from tests import ports
+from tests.tree import FakeCandidate, ScriptedRanker
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -291,7 +292,12 @@ def test_a_reply_after_the_timeout_is_never_taken_for_the_next_one(rig: Rig) -> 
     reading = second.result()
     assert reading.target == "bowl" and np.array_equal(reading.spectrum, spectra["bowl"])
     assert took >= 0.9 and time.monotonic() - began < 3
-    # The cup's answer did go out, after its timeout and while the bowl's was awaited.
+    # The cup's answer did go out, after its timeout and while the bowl's was awaited. (The
+    # node notes an answer just after sending it: the bowl's note may trail its arrival.)
+    deadline = time.monotonic() + 2.0
+    while len([1 for op, *_ in node.replies_sent if op == "scan"]) < 2:
+        assert time.monotonic() < deadline, "the node never noted the bowl's answer"
+        time.sleep(0.01)
     scans = [(rid, at) for op, rid, at in node.replies_sent if op == "scan"]
     assert [rid for rid, _ in scans] == [first.request.request_id, second.request.request_id]
     late_by = scans[0][1] - began
@@ -363,27 +369,6 @@ def test_a_killed_arm_node_fails_the_running_motion_at_once() -> None:
         process.wait(timeout=5)
 
 
-@dataclass(frozen=True)
-class Candidate:
-    """What the tree's ranker returns (the shape of scorers' Candidate)."""
-
-    kind: str
-    objects: tuple[str, ...]
-    score: float
-    attachment: str | None = None
-    terms: dict[str, float] = field(default_factory=dict)
-
-
-class Ranker:
-    """Returns the given candidates in order."""
-
-    def __init__(self, candidates: Sequence[Candidate]) -> None:
-        self.candidates = list(candidates)
-
-    def __call__(self, *, action: str, observations: Sequence[bb.Observation], strategy: str):
-        return list(self.candidates)
-
-
 def segmenter(frame: CameraFrame) -> list[bb.Observation]:
     """Three small clouds named like the objects (the frame is ignored)."""
     return [
@@ -393,14 +378,16 @@ def segmenter(frame: CameraFrame) -> list[bb.Observation]:
 
 
 RANKING = (
-    Candidate(kind="construction", objects=("foam_strip", "stick"), score=1.5, attachment="pierce"),
-    Candidate(kind="substitute", objects=("spoon",), score=1.2),
+    FakeCandidate(
+        kind="construction", objects=("foam_strip", "stick"), score=1.5, attachment="pierce"
+    ),
+    FakeCandidate(kind="substitute", objects=("spoon",), score=1.2),
 )
 
 
 def run_tree(arm: ZenohArm, *, timeout: float = 15.0) -> RunReport:
     root = create_macgyver_tree(
-        action="squeegee", ranker=Ranker(RANKING), segmenter=segmenter, timeouts=Timeouts()
+        action="squeegee", ranker=ScriptedRanker(RANKING), segmenter=segmenter, timeouts=Timeouts()
     )
     devices = Devices(arm=arm, scio=MockScio(), camera=MockCamera())
     run = Run(root=root, devices=devices, action="squeegee", timeout=timeout, handle_sigint=False)
