@@ -20,6 +20,10 @@ optional ``[sim]`` section for the simulated world::
     [gripper]             # what the hand can hold (default: a Franka Panda's)
     max_width = 0.075     # m, the widest cross-section the fingers close on
 
+    [segmentation]        # how the camera's frames are cut into objects (real hardware)
+    workspace = [[0.2, -0.4, 0.6], [0.9, 0.4, 1.2]]   # world-frame box to crop to first
+    min_height = 0.008    # any scorers.segmentation.SegmentationParams field
+
 Every device key but ``backend`` is the backend's own setting (see its module in
 ``drivers/``). A device without ``backend`` uses the one ``--backend`` implies:
 ``sim`` -> the "sim" backends; ``hardware`` -> the "zenoh" backends, when they are
@@ -30,7 +34,7 @@ from __future__ import annotations
 
 import importlib.util
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +46,7 @@ except ModuleNotFoundError:  # Python 3.10: the same parser, as a package
 from drivers.registry import DEVICE_KINDS
 from scorers.errors import ConfigError, InputError
 from scorers.graspability import Gripper
+from scorers.segmentation import SegmentationParams
 
 #: The --backend choices and the driver backend each implies for every device.
 BACKENDS: dict[str, str] = {"sim": "sim", "hardware": "zenoh"}
@@ -49,7 +54,9 @@ BACKENDS: dict[str, str] = {"sim": "sim", "hardware": "zenoh"}
 SIM_KEYS: tuple[str, ...] = ("scene", "action", "objects", "seed", "gui")
 #: Keys of the optional [gripper] section (scorers.graspability.Gripper's fields).
 GRIPPER_KEYS: tuple[str, ...] = ("max_width", "pad", "margin")
-SECTIONS: tuple[str, ...] = (*DEVICE_KINDS, "sim", "gripper")
+#: Keys of the optional [segmentation] section (SegmentationParams' fields).
+SEGMENTATION_KEYS: tuple[str, ...] = tuple(f.name for f in fields(SegmentationParams))
+SECTIONS: tuple[str, ...] = (*DEVICE_KINDS, "sim", "gripper", "segmentation")
 
 
 @dataclass(frozen=True)
@@ -59,6 +66,7 @@ class RobotConfig:
     devices: dict[str, dict[str, Any]]
     sim: dict[str, Any] = field(default_factory=dict)
     gripper: Gripper = field(default_factory=Gripper)
+    segmentation: SegmentationParams | None = None
     source: str = "defaults"
 
     def backend(self, kind: str) -> str:
@@ -117,7 +125,17 @@ def robot_config(
         )
     sim = _section(data, "sim", SIM_KEYS, where)
     gripper = _gripper(_section(data, "gripper", GRIPPER_KEYS, where), where)
-    return RobotConfig(devices=devices, sim=sim, gripper=gripper, source=source or "defaults")
+    segmentation = None
+    if "segmentation" in data:
+        settings = _section(data, "segmentation", SEGMENTATION_KEYS, where)
+        segmentation = _segmentation(settings, where)
+    return RobotConfig(
+        devices=devices,
+        sim=sim,
+        gripper=gripper,
+        segmentation=segmentation,
+        source=source or "defaults",
+    )
 
 
 def _section(data: Mapping[str, Any], name: str, keys: tuple[str, ...], where: str) -> dict:
@@ -148,3 +166,33 @@ def load_robot_config(backend: str, path: str | Path | None = None) -> RobotConf
     if path is None:
         return robot_config(backend)
     return robot_config(backend, read_config_file(path), source=str(path))
+
+
+def _segmentation(settings: Mapping[str, Any], where: str) -> SegmentationParams:
+    values = dict(settings)
+    for key in ("workspace", "up"):
+        if key in values and values[key] is not None:
+            values[key] = _vectors(values[key], f"{where}: [segmentation] {key}", key)
+    try:
+        return SegmentationParams(**values)
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"{where}: [segmentation]: {error}") from None
+    except ConfigError as error:
+        raise ConfigError(f"{where}: [segmentation]: {error}") from None
+
+
+def _vectors(value: Any, where: str, key: str) -> Any:
+    """``up`` as an (x, y, z) tuple, ``workspace`` as two of them."""
+    rows = [value] if key == "up" else value
+    shape = "[x, y, z]" if key == "up" else "[[xmin, ymin, zmin], [xmax, ymax, zmax]]"
+    good = isinstance(rows, list) and len(rows) == (1 if key == "up" else 2)
+    good = good and all(
+        isinstance(row, list)
+        and len(row) == 3
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in row)
+        for row in rows
+    )
+    if not good:
+        raise ConfigError(f"{where} must be {shape} (metres), got {value!r}")
+    vectors = tuple(tuple(float(v) for v in row) for row in rows)
+    return vectors[0] if key == "up" else vectors

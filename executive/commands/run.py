@@ -301,6 +301,8 @@ def execute(
                 capabilities = catalogue_capabilities(session)
         elif args.scene is not None or args.objects is not None:
             params, capabilities = served_sim_knowledge(args, config)
+        if config.segmentation is not None:  # the robot configuration's own settings win
+            params = config.segmentation
         install_device_session(args, config, shared)
         devices = create_devices(config.devices, shared=shared)
     except BaseException:

@@ -1,0 +1,66 @@
+"""The robot configuration's [gripper] and [segmentation] sections."""
+
+from __future__ import annotations
+
+import pytest
+
+from executive.config import robot_config
+from scorers.errors import ConfigError
+from scorers.graspability import Gripper
+
+
+def test_the_default_gripper_is_a_pandas():
+    assert robot_config("sim").gripper == Gripper()
+    assert Gripper().max_width == pytest.approx(0.075)
+
+
+def test_a_wider_hand_is_configured():
+    config = robot_config("sim", {"gripper": {"max_width": 0.12, "pad": 0.02}}, source="r.toml")
+    assert config.gripper.max_width == pytest.approx(0.12)
+    assert config.gripper.pad == pytest.approx(0.02)
+
+
+@pytest.mark.parametrize(
+    ("section", "message"),
+    [
+        ({"max_width": "wide"}, r"r.toml: \[gripper\] max_width must be a number"),
+        ({"max_width": -0.1}, r"r.toml: \[gripper\]: gripper: need max_width > 0"),
+        ({"fingers": 2}, r"r.toml: \[gripper\] has unknown setting\(s\) fingers"),
+    ],
+)
+def test_bad_gripper_settings_are_named(section, message):
+    with pytest.raises(ConfigError, match=message):
+        robot_config("sim", {"gripper": section}, source="r.toml")
+
+
+def test_segmentation_settings_for_a_real_camera(tmp_path):
+    path = tmp_path / "robot.toml"
+    path.write_text(
+        "[segmentation]\n"
+        "workspace = [[0.2, -0.4, 0.6], [0.9, 0.4, 1.2]]\n"
+        "min_height = 0.008\n"
+        "up = [0, 0, 1]\n"
+    )
+    from executive.config import load_robot_config
+
+    params = load_robot_config("hardware", path).segmentation
+    assert params is not None
+    assert params.workspace == ((0.2, -0.4, 0.6), (0.9, 0.4, 1.2))
+    assert params.min_height == pytest.approx(0.008) and params.up == (0.0, 0.0, 1.0)
+    assert robot_config("sim").segmentation is None  # the simulator's camera knows its own
+
+
+@pytest.mark.parametrize(
+    ("section", "message"),
+    [
+        ({"workspace": [[0, 0, 0]]}, r"\[segmentation\] workspace must be \[\[xmin"),
+        ({"workspace": [[1, 1, 1], [0, 0, 0]]}, r"\[segmentation\]: segmentation: workspace"),
+        ({"up": "z"}, r"\[segmentation\] up must be \[x, y, z\]"),
+        ({"min_height": "low"}, r"r.toml: \[segmentation\]"),
+        ({"min_height": 0.9}, r"need 0 <= min_height < max_height"),
+        ({"voxels": 3}, r"\[segmentation\] has unknown setting\(s\) voxels"),
+    ],
+)
+def test_bad_segmentation_settings_are_named(section, message):
+    with pytest.raises(ConfigError, match=message):
+        robot_config("sim", {"segmentation": section}, source="r.toml")
