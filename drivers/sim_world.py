@@ -169,3 +169,44 @@ def catalogue_capabilities(session: SimSession) -> dict[str, Any]:
                 grasp_opening=None if grasp is None else grasp.opening,
             )
     return found
+
+
+class SimDevice:
+    """What the simulated arm, camera and SCiO share: the session, a name, a connection.
+
+    ``connect()`` only checks that the world is up (a subclass may do more after calling
+    it); ``require_connection`` is what a job checks first.
+    """
+
+    def __init__(self, session: SimSession, *, name: str) -> None:
+        self._session = session
+        self._name = name
+        self._connected = False
+
+    @property
+    def name(self) -> str:
+        """The device's name in messages."""
+        return self._name
+
+    def connect(self) -> None:
+        """Check that the world is up (instant)."""
+        self.check_world()
+        self._connected = True
+
+    def check_world(self) -> None:
+        """DeviceUnavailable when the simulated world is closed."""
+        import pybullet as p
+
+        from drivers.errors import DeviceUnavailable
+
+        if not p.isConnected(physicsClientId=self._session.world.client):
+            raise DeviceUnavailable(
+                device=self._name, operation="connect", detail="the simulated world is closed"
+            )
+
+    def require_connection(self, operation: str) -> None:
+        """DeviceUnavailable unless connected."""
+        from drivers.errors import DeviceUnavailable
+
+        if not self._connected:
+            raise DeviceUnavailable(device=self._name, operation=operation, detail="not connected")

@@ -63,7 +63,7 @@ from drivers.errors import (
 )
 from drivers.jobs import CancelToken, Job, ThreadJob
 from drivers.registry import SharedResources, check_settings
-from drivers.sim_world import WORLD_SETTINGS, SimSession, shared_session
+from drivers.sim_world import WORLD_SETTINGS, SimDevice, SimSession, shared_session
 from scorers.errors import ConfigError, MacgyverError
 
 T = TypeVar("T")
@@ -118,7 +118,7 @@ def _horizontal(vector: np.ndarray) -> np.ndarray:
     return _unit(flat)
 
 
-class SimArm:
+class SimArm(SimDevice):
     """An :class:`~drivers.arm.protocol.Arm` driving the simulated Panda (module docstring)."""
 
     def __init__(self, session: SimSession, *, name: str = "arm", speed: float = 0.5) -> None:
@@ -126,13 +126,11 @@ class SimArm:
 
         if not speed > 0:
             raise ConfigError(f"[arm] backend 'sim': speed must be > 0 m/s, got {speed}")
-        self._session = session
-        self._name = name
+        super().__init__(session, name=name)
         world = session.world
         self._panda = PandaArm(
             world.client, world.panda, time_step=world.time_step, step=self._step, speed=speed
         )
-        self._connected = False
         self._tokens: set[CancelToken] = set()
         self._tokens_lock = threading.Lock()
         self._local = threading.local()
@@ -145,19 +143,6 @@ class SimArm:
         self._filtered: set[tuple[int, int]] = set()  # body pairs whose collisions were cut
 
     # ------------------------------------------------------------------ protocol: state
-
-    @property
-    def name(self) -> str:
-        """The device's name in messages."""
-        return self._name
-
-    def connect(self) -> None:
-        """Check that the world is up (instant)."""
-        if not p.isConnected(physicsClientId=self._session.world.client):
-            raise DeviceUnavailable(
-                device=self._name, operation="connect", detail="the simulated world is closed"
-            )
-        self._connected = True
 
     def state(self) -> ArmState:
         """Connected, moving, what is held, the last error (instant, from cached values)."""

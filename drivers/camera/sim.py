@@ -34,7 +34,7 @@ from drivers.camera.protocol import CameraFrame
 from drivers.errors import DeviceError, DeviceUnavailable
 from drivers.jobs import CancelToken, Job, ThreadJob
 from drivers.registry import SharedResources, check_settings
-from drivers.sim_world import WORLD_SETTINGS, SimSession, shared_session
+from drivers.sim_world import WORLD_SETTINGS, SimDevice, SimSession, shared_session
 from scorers.errors import ConfigError
 from scorers.segmentation import CameraIntrinsics, RGBDFrame
 
@@ -221,7 +221,7 @@ class RenderMirror:
         self._connection.close()
 
 
-class SimCamera:
+class SimCamera(SimDevice):
     """A :class:`~drivers.camera.protocol.Camera` looking at the simulated table."""
 
     def __init__(
@@ -237,24 +237,14 @@ class SimCamera:
                 f"[camera] backend 'sim': render must be one of {', '.join(RENDER_MODES)}, "
                 f"got {render!r}"
             )
-        self._session = session
-        self._name = name
+        super().__init__(session, name=name)
         self._render = render
         self._shared = shared if shared is not None else SharedResources()
         self._mirror: RenderMirror | None = None
-        self._connected = False
-
-    @property
-    def name(self) -> str:
-        """The device's name in messages."""
-        return self._name
 
     def connect(self) -> None:
         """Check that the world is up; start the render mirror (blocks a second or two)."""
-        if not p.isConnected(physicsClientId=self._session.world.client):
-            raise DeviceUnavailable(
-                device=self._name, operation="connect", detail="the simulated world is closed"
-            )
+        self.check_world()
         if self._render == "process" and self._mirror is None:
             session = self._session
             self._mirror = self._shared.get_or_create(MIRROR_KEY, lambda: RenderMirror(session))

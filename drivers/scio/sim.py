@@ -18,15 +18,15 @@ from collections.abc import Mapping
 from typing import Any
 
 from drivers.arm.protocol import ObjectRef
-from drivers.errors import DeviceError, DeviceUnavailable, ScanFailed
+from drivers.errors import DeviceError, ScanFailed
 from drivers.jobs import CancelToken, Job, ThreadJob
 from drivers.registry import SharedResources, check_settings
 from drivers.scio.protocol import ScioStatus, SpectrumReading
-from drivers.sim_world import WORLD_SETTINGS, SimSession, shared_session
+from drivers.sim_world import WORLD_SETTINGS, SimDevice, SimSession, shared_session
 from scorers.errors import ConfigError
 
 
-class SimScioDevice:
+class SimScioDevice(SimDevice):
     """A :class:`~drivers.scio.protocol.Scio` over the simulated SCiO."""
 
     def __init__(
@@ -36,26 +36,9 @@ class SimScioDevice:
             raise ConfigError(
                 f"[scio] backend 'sim': scan_seconds must be >= 0, got {scan_seconds}"
             )
-        self._session = session
-        self._name = name
+        super().__init__(session, name=name)
         self._scan_seconds = float(scan_seconds)
-        self._connected = False
         self._needs_white_reference = True
-
-    @property
-    def name(self) -> str:
-        """The device's name in messages."""
-        return self._name
-
-    def connect(self) -> None:
-        """Check that the world is up (instant); a white reference is then due."""
-        import pybullet as p
-
-        if not p.isConnected(physicsClientId=self._session.world.client):
-            raise DeviceUnavailable(
-                device=self._name, operation="connect", detail="the simulated world is closed"
-            )
-        self._connected = True
 
     def status(self) -> ScioStatus:
         """Connected, and whether the white reference is due."""
@@ -63,16 +46,12 @@ class SimScioDevice:
             connected=self._connected, needs_white_reference=self._needs_white_reference
         )
 
-    def _require_connection(self, operation: str) -> None:
-        if not self._connected:
-            raise DeviceUnavailable(device=self._name, operation=operation, detail="not connected")
-
     def white_reference(self) -> Job[None]:
         """Calibrate (a short wait in the simulator)."""
         description = f"{self._name}: white reference"
 
         def work(token: CancelToken) -> None:
-            self._require_connection("white reference")
+            self.require_connection("white reference")
             if token.sleep(self._scan_seconds):
                 token.raise_if_cancelled(description=description)
             self._needs_white_reference = False
@@ -87,7 +66,7 @@ class SimScioDevice:
         session = self._session
 
         def work(token: CancelToken) -> SpectrumReading:
-            self._require_connection(f"scan {target.name}")
+            self.require_connection(f"scan {target.name}")
             if token.sleep(self._scan_seconds):
                 token.raise_if_cancelled(description=description)
             with session.lock:
