@@ -101,3 +101,13 @@ def graspability(points: np.ndarray, gripper: Gripper | None = None) -> Graspabi
         return Graspability(graspable=False, narrowest=np.inf)
     narrowest = narrowest_slice(footprint(points, np.asarray(gripper.up)), gripper)
     return Graspability(graspable=narrowest <= gripper.max_width, narrowest=narrowest)
+
+
+def with_footprint(points: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The cloud plus its footprint at its lowest level along ``up`` (the unseen underside
+    of an object lying on a table, seen from above)."""
+    up = np.asarray(up, dtype=np.float64)
+    up = up / np.linalg.norm(up)
+    heights = points @ up
+    bottom = points - np.outer(heights - heights.min(), up)
+    return np.vstack([points, bottom])

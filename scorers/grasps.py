@@ -84,7 +84,7 @@ class Grasp:
 class GraspCluster:
     """Grasps close to each other: one place to hold the part.
 
-    ``width`` is the narrowest of its grasps' widths: the least a gripper there must open.
+    ``width`` is the median of its grasps' widths: how far a gripper there must open.
     """
 
     center: np.ndarray
@@ -255,12 +255,16 @@ def cluster_grasps(
         GraspCluster(
             center=positions[labels == label].mean(axis=0),
             size=int((labels == label).sum()),
-            width=float(widths[labels == label].min()),
+            width=float(np.median(widths[labels == label])),
         )
         for label in np.unique(labels)
     ]
     clusters = [cluster for cluster in clusters if cluster.size >= min_size]
     return sorted(clusters, key=lambda cluster: -cluster.size)
+
+
+#: Narrowest grasp (m) :func:`grasp_sites` keeps: thinner than any real part's cloud.
+MIN_GRASP_WIDTH = 0.001
 
 
 @dataclass(frozen=True)
@@ -274,8 +278,13 @@ class GraspSites:
 def grasp_sites(
     points: np.ndarray, *, seed: int = 0, hand: HandGeometry | None = None
 ) -> GraspSites:
-    """The antipodal grasp clusters on a part (none if it cannot be held)."""
-    clusters = cluster_grasps(antipodal_grasps(grasp_candidates(points, hand=hand, seed=seed)))
+    """The antipodal grasp clusters on a part (none if it cannot be held).
+
+    Grasps narrower than MIN_GRASP_WIDTH are left out: fingers "closing" on a single
+    layer of points (an edge seen side-on) hold nothing a real gripper could feel.
+    """
+    grasps = antipodal_grasps(grasp_candidates(points, hand=hand, seed=seed))
+    clusters = cluster_grasps([grasp for grasp in grasps if grasp.width >= MIN_GRASP_WIDTH])
     if not clusters:
         return GraspSites(np.zeros((0, 3)), np.zeros(0))
     return GraspSites(

@@ -38,7 +38,7 @@ from scorers.attachment import (
     phi_att,
 )
 from scorers.errors import ConfigError, InputError
-from scorers.graspability import Gripper, graspability
+from scorers.graspability import Gripper, graspability, with_footprint
 from scorers.grasps import grasp_sites
 from scorers.objectives import phi_cons, phi_cons_joint, phi_shape_independent, phi_subs
 
@@ -266,9 +266,19 @@ def construction_tuples(n: int, m: int = 2) -> np.ndarray:
 
 
 def _geometries(
-    objects: Sequence[ObservedObject], pierceable: np.ndarray | None, *, seed: int
+    objects: Sequence[ObservedObject],
+    pierceable: np.ndarray | None,
+    *,
+    seed: int,
+    up: tuple[float, float, float] | None = None,
 ) -> list[PartGeometry]:
-    """Subsampled clouds and attachment facts; grasp points only if something grasps."""
+    """Subsampled clouds and attachment facts; grasp points only if something grasps.
+
+    With ``up`` (the clouds are views of objects lying on a table), the grasp search
+    runs on the cloud closed by its footprint at its lowest level: a view from above
+    never sees an object's underside, and jaws closing top to bottom would otherwise
+    measure only its top face.
+    """
     graspers = {index for index, obj in enumerate(objects) if obj.capabilities.grasps}
     geometries = []
     for index, obj in enumerate(objects):
@@ -278,7 +288,8 @@ def _geometries(
         points = obj.points
         if len(points) > GEOMETRY_POINTS:
             points = points[rng.choice(len(points), GEOMETRY_POINTS, replace=False)]
-        sites = grasp_sites(obj.points, seed=seed) if held else None
+        searched = obj.points if up is None else with_footprint(obj.points, np.asarray(up))
+        sites = grasp_sites(searched, seed=seed) if held else None
         geometries.append(
             PartGeometry(
                 name=obj.name,
@@ -378,7 +389,10 @@ def rank_candidates(
     if mode is not Mode.CONSTRUCTION:
         groups.append(_substitutes(scores))
     if constructions:
-        groups.append(_constructions(action, objects, models, scores, strategy, m=m, seed=seed))
+        up = None if gripper is None else gripper.up
+        groups.append(
+            _constructions(action, objects, models, scores, strategy, m=m, seed=seed, up=up)
+        )
     ranking = _ordered(groups, objects, strategy)
     if gripper is not None:
         ranking = _holdable_first(ranking, objects, gripper)
@@ -415,10 +429,11 @@ def _constructions(
     *,
     m: int,
     seed: int,
+    up: tuple[float, float, float] | None = None,
 ) -> _Scored:
     tuples = construction_tuples(len(objects), m)
     tool = models.canonical_tool(action)
-    geometries = _geometries(objects, scores.pierceable, seed=seed)
+    geometries = _geometries(objects, scores.pierceable, seed=seed, up=up)
     found, placements = attachments(tuples, geometries, tool)
     attachment = phi_att(np.array([a.raw for a in found], dtype=np.float64))
     material = scores.phi_mat[tuples[:, 0]] if len(tuples) else np.zeros(0)

@@ -3,14 +3,18 @@ footprint is no wider than the fingers close on."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from scorers.attachment import Capabilities
 from scorers.errors import InputError
-from scorers.graspability import Gripper, graspability
+from scorers.graspability import Gripper, graspability, with_footprint
+from scorers.grasps import grasp_sites
 from scorers.ranking import ObservedObject, rank_candidates
 from tests.test_ranking import box_surface, fake_models, spectrum, stick
 
@@ -104,3 +108,40 @@ def test_the_ranking_marks_what_the_hand_cannot_hold():
         and "cannot hold plate" in by_name[("plate",)].why_infeasible
     )
     assert by_name[("stick",)].feasible and held[0].objects == ("stick",)
+
+
+def _top_view(size, seed=1):
+    """A block seen from above: its top and the upper part of its sides, no underside."""
+    points = box_surface(size, count=4000, seed=seed)
+    return points[points[:, 2] > -size[2] / 2 + 0.007]
+
+
+def test_a_view_from_above_is_closed_by_its_footprint_for_the_grasp_search():
+    view = _top_view((0.1, 0.07, 0.05))
+    closed = grasp_sites(with_footprint(view, np.array([0.0, 0.0, 1.0])))
+    print("grasp widths (mm), closed by its footprint:", np.round(np.sort(closed.widths) * 1000))
+    assert len(closed.widths) >= 2
+    # Every grasp spans the block: its visible height (43 mm) or more, never a face alone.
+    assert closed.widths.min() > 0.035 and closed.widths.max() < 0.08
+
+
+def test_pliers_are_not_offered_a_block_thicker_than_their_jaws_open():
+    pliers = Capabilities(grasps=True, grasp_opening=0.025)
+    objects = [
+        ObservedObject("foam_block", _top_view((0.1, 0.07, 0.05)), spectrum(0.9, 0.9)),
+        ObservedObject("pliers", stick(seed=2), spectrum(0.6, 0.1), pliers),
+    ]
+    pair = ("foam_block", "pliers")
+
+    def joined(opening):
+        objects[1] = ObservedObject(
+            "pliers", stick(seed=2), spectrum(0.6, 0.1), replace(pliers, grasp_opening=opening)
+        )
+        ranking = rank_candidates(
+            "squeegee", objects, mode="construction", models=fake_models(), gripper=Gripper()
+        )
+        return next(c for c in ranking if c.objects == pair)
+
+    assert not joined(0.025).feasible  # 25 mm jaws, a 43 mm block
+    wide = joined(0.06)  # tongs
+    assert wide.feasible and wide.attachment_type == "grasp"
