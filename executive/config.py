@@ -53,7 +53,7 @@ BACKENDS: dict[str, str] = {"sim": "sim", "hardware": "zenoh"}
 #: Keys of the optional [sim] section.
 SIM_KEYS: tuple[str, ...] = ("scene", "action", "objects", "seed", "gui")
 #: Keys of the optional [gripper] section (scorers.graspability.Gripper's fields).
-GRIPPER_KEYS: tuple[str, ...] = ("max_width", "pad", "margin")
+GRIPPER_KEYS: tuple[str, ...] = ("max_width", "pad", "margin", "friction_deg")
 #: Keys of the optional [segmentation] section (SegmentationParams' fields).
 SEGMENTATION_KEYS: tuple[str, ...] = tuple(f.name for f in fields(SegmentationParams))
 SECTIONS: tuple[str, ...] = (*DEVICE_KINDS, "sim", "gripper", "segmentation")

@@ -4,9 +4,11 @@ A candidate the hand cannot hold is not worth an attempt: a substitute is held b
 hand itself, and a construction by its handle. The check mirrors how a top-down
 parallel gripper grasps: its fingers close across the object over a band as wide as a
 finger pad, somewhere along the object's length but not at its very ends (the pads need
-purchase). The object's footprint on the table (the cloud projected along ``up``) is
-sliced across each of its two principal directions; it is graspable when some slice is
-no wider than the gripper closes on.
+purchase), and the pads must meet the outline within their friction cone (antipodal,
+as GPG requires): a round object is held only across its middle. The object's
+footprint on the table (the cloud projected along ``up``) is sliced across each of its
+two principal directions; it is graspable when some antipodal slice is no wider than
+the gripper closes on.
 
 A single top-down view sees the whole footprint of an object on the table, so widths
 from it are not underestimated by self-occlusion.
@@ -28,12 +30,14 @@ class Gripper:
     ``max_width`` (m): the widest cross-section the fingers close on (a Panda opens
     80 mm and holds up to about 75 mm); ``pad`` (m): the width of the band a finger pad
     covers along the object; ``margin``: the fraction of the object's length at each end
-    where no grasp is tried (a grasp there holds a thin sliver: a lid by its rim slips); ``up``: the table's normal in the cloud's frame.
+    where no grasp is tried (the pads need purchase);
+    ``friction_deg``: the half-angle of the pads' friction cone (GPG's default); ``up``: the table's normal in the cloud's frame.
     """
 
     max_width: float = 0.075
     pad: float = 0.016
-    margin: float = 0.2
+    margin: float = 0.05
+    friction_deg: float = 20.0
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:
@@ -41,6 +45,8 @@ class Gripper:
             raise InputError(
                 f"gripper: need max_width > 0, pad > 0 and 0 <= margin < 0.5, got {self}"
             )
+        if not 0 < self.friction_deg < 90:
+            raise InputError(f"gripper: friction_deg must be in (0, 90), got {self.friction_deg}")
         if not np.isfinite(self.up).all() or np.linalg.norm(self.up) == 0:
             raise InputError(f"gripper: 'up' must be a finite non-zero vector, got {self.up}")
 
@@ -76,18 +82,42 @@ def footprint(points: np.ndarray, up: np.ndarray) -> np.ndarray:
     return centred @ axes[:2].T
 
 
+def _edges(plane: np.ndarray, along: int, across: int, positions: np.ndarray, half: float):
+    """The footprint's two edges across it at each position: (low, high, count)."""
+    low = np.full(len(positions), np.nan)
+    high = np.full(len(positions), np.nan)
+    count = np.zeros(len(positions), dtype=int)
+    for k, position in enumerate(positions):
+        strip = plane[np.abs(plane[:, along] - position) <= half, across]
+        count[k] = len(strip)
+        if len(strip) >= 3:
+            low[k], high[k] = strip.min(), strip.max()
+    return low, high, count
+
+
 def narrowest_slice(plane: np.ndarray, gripper: Gripper) -> float:
-    """The narrowest cross-section (m) over slices along either principal direction."""
+    """The narrowest antipodal cross-section (m) over slices along either principal
+    direction: the fingers' pads must meet the outline within the friction cone, so a
+    disc is held only across its middle, a box across any slice."""
+    step = gripper.pad / 4  # edge profile spacing; a slice spans 5 steps
+    slope_limit = np.tan(np.radians(gripper.friction_deg))
     narrowest = np.inf
     for along, across in ((0, 1), (1, 0)):
-        low, high = plane[:, along].min(), plane[:, along].max()
-        length = high - low
-        start, stop = low + gripper.margin * length, high - gripper.margin * length
-        count = max(int(np.ceil((stop - start) / (gripper.pad / 2))) + 1, 1)
-        for centre in np.linspace(start, stop, count):
-            band = plane[np.abs(plane[:, along] - centre) <= gripper.pad / 2, across]
-            if len(band) >= MIN_SLICE_POINTS:
-                narrowest = min(narrowest, float(np.ptp(band)))
+        low_end, high_end = plane[:, along].min(), plane[:, along].max()
+        positions = np.arange(low_end, high_end + step, step)
+        low, high, count = _edges(plane, along, across, positions, step / 2)
+        length = high_end - low_end
+        for k in range(2, len(positions) - 2):
+            inside = low_end + gripper.margin * length <= positions[k]
+            inside &= positions[k] <= high_end - gripper.margin * length
+            window = slice(k - 2, k + 3)
+            if not inside or count[window].sum() < MIN_SLICE_POINTS:
+                continue
+            slopes = np.array([high[k + 2] - high[k - 2], low[k + 2] - low[k - 2]]) / (4 * step)
+            if not np.isfinite(slopes).all() or np.abs(slopes).max() > slope_limit:
+                continue
+            width = float(np.nanmax(high[window]) - np.nanmin(low[window]))
+            narrowest = min(narrowest, width)
     return narrowest
 
 

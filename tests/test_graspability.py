@@ -27,6 +27,14 @@ def disc(radius: float, thickness: float = 0.01, count: int = 2000, seed: int = 
     return np.column_stack([r * np.cos(angle), r * np.sin(angle), z])
 
 
+def mug(seed: int = 0) -> np.ndarray:
+    """An 8 cm cup with a 2.5 cm handle sticking out along x."""
+    body = disc(0.04, thickness=0.09, seed=seed)
+    rng = np.random.default_rng(seed + 1)
+    handle = rng.uniform([0.04, -0.006, 0.02], [0.065, 0.006, 0.07], (400, 3))
+    return np.vstack([body, handle])
+
+
 def ring(outer: float, inner: float, count: int = 3000, seed: int = 0) -> np.ndarray:
     points = disc(outer, count=count, seed=seed)
     return points[np.hypot(points[:, 0], points[:, 1]) >= inner]
@@ -39,7 +47,9 @@ def ring(outer: float, inner: float, count: int = 3000, seed: int = 0) -> np.nda
         ("block 10 x 5 cm", box_surface((0.10, 0.05, 0.05)), True),
         ("box 12 x 9 cm", box_surface((0.12, 0.09, 0.05)), False),
         ("plate 20 cm", disc(0.10), False),
-        ("lid 10 cm (not by its rim)", disc(0.05), False),
+        ("lid 10 cm (round: only across its middle)", disc(0.05), False),
+        ("tin 8 cm", disc(0.04, thickness=0.09), False),
+        ("mug 8 cm, by its handle", mug(), True),
         ("card 9 x 6 cm", box_surface((0.09, 0.06, 0.002)), True),
         ("coin 2.4 cm", disc(0.012), True),
         ("ring 12 cm, 1 cm rim", ring(0.06, 0.05), False),
