@@ -14,9 +14,11 @@ the sets already in it; a checkpoint of another run is refused.
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import json
 import multiprocessing
+import os
 import time
 import zlib
 from collections.abc import Iterator, Mapping, Sequence
@@ -235,3 +237,48 @@ def checkpoint_path(resume: Path | None, json_path: Path | None) -> tuple[Path |
     if json_path is not None:
         return json_path.with_name(json_path.stem + ".partial.jsonl"), True
     return None, False
+
+
+#: ``--json`` without a FILE: the summary goes to stdout.
+STDOUT = "-"
+
+
+def add_run_flags(parser: argparse.ArgumentParser, *, items: str, plot: str) -> None:
+    """The flags every bench shares: --json [FILE], --plot, --workers, --resume.
+
+    ``items`` names what a run is made of ("set", "scene"); ``plot`` is the default plot's
+    file name.
+    """
+    parser.add_argument(
+        "--json",
+        dest="json_file",
+        nargs="?",
+        const=STDOUT,
+        metavar="FILE",
+        help=f"write every {items}'s details and the summary to FILE (no FILE: the "
+        "summary as JSON on stdout)",
+    )
+    parser.add_argument(
+        "--plot",
+        type=Path,
+        metavar="FILE.png",
+        help=f"the plot (default: {plot} beside --json FILE, else here)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="worker processes (default: all cores)",
+    )
+    parser.add_argument(
+        "--resume",
+        type=Path,
+        metavar="FILE",
+        help=f"checkpoint (JSONL): {items}s already in it are not redone (default: "
+        "FILE.partial.jsonl beside --json FILE, removed once the JSON is written)",
+    )
+
+
+def json_target(json_file: str | None) -> Path | None:
+    """The --json FILE, or None (no --json, or the summary to stdout)."""
+    return None if json_file in (None, STDOUT) else Path(json_file)

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import math
 import multiprocessing
-import os
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
@@ -56,7 +55,6 @@ DEFAULT_LIMIT = 20
 WITHIN = (1, 3, 5)
 ORDERS = ("ours", "random", "oracle")
 #: ``--json`` without a file: the summary on stdout.
-STDOUT = "-"
 CHECKPOINT_VERSION = 1
 
 
@@ -77,34 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--strategy", default="direct", choices=STRATEGIES, help="arbitration (default direct)"
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=os.cpu_count() or 1,
-        help="worker processes (default: all cores)",
-    )
-    parser.add_argument(
-        "--json",
-        dest="json_file",
-        nargs="?",
-        const=STDOUT,
-        metavar="FILE",
-        help="write every scene's candidates, outcomes and the summary to FILE (no FILE: "
-        "the summary as JSON on stdout)",
-    )
-    parser.add_argument(
-        "--plot",
-        type=Path,
-        metavar="FILE.png",
-        help="the plot (default: bench-sim.png beside --json FILE, else here)",
-    )
-    parser.add_argument(
-        "--resume",
-        type=Path,
-        metavar="FILE",
-        help="checkpoint (JSONL): scenes already in it are not redone (default: "
-        "FILE.partial.jsonl beside --json FILE, removed once the JSON is written)",
-    )
+    parallel.add_run_flags(parser, items="scene", plot="bench-sim.png")
     parser.add_argument("--markdown", action="store_true", help="print the table as markdown")
 
 
@@ -388,9 +359,9 @@ def run(args: argparse.Namespace, out: Output) -> int:
     from executive.bench import report
 
     specs = scene_specs(args)
-    if args.json_file == STDOUT:
+    if args.json_file == parallel.STDOUT:
         out = Output(json_mode=True, verbosity=out.verbosity)
-    json_path = None if args.json_file in (None, STDOUT) else Path(args.json_file)
+    json_path = parallel.json_target(args.json_file)
     checkpoint, temporary = parallel.checkpoint_path(args.resume, json_path)
     started = time.perf_counter()
     records = run_scenes(

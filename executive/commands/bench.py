@@ -9,7 +9,6 @@ the paper's figures; ``sim`` validates rankings in the simulator
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
@@ -17,9 +16,12 @@ from rich.text import Text
 
 from executive.bench import holdout, plots, report
 from executive.bench.parallel import (
+    STDOUT,
     BenchOptions,
+    add_run_flags,
     bench_module,
     checkpoint_path,
+    json_target,
     read_checkpoint,
     run_sets,
 )
@@ -39,7 +41,6 @@ EXAMPLES = [
 ]
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "examples"
 # `--json` with no file: the summary goes to stdout, as the CLI's own --json flag does.
-STDOUT = "-"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,34 +74,7 @@ def add_recorded_arguments(parser: argparse.ArgumentParser, kind: str) -> None:
         default=DEFAULT_DATA,
         help="dataset folder (default: examples/ of the repository)",
     )
-    parser.add_argument(
-        "--json",
-        dest="json_file",
-        nargs="?",
-        const=STDOUT,
-        metavar="FILE",
-        help="write every set's full ranking and the summary to FILE (no FILE: the "
-        "summary as JSON on stdout)",
-    )
-    parser.add_argument(
-        "--plot",
-        type=Path,
-        metavar="FILE.png",
-        help=f"the plot (default: bench-{kind}.png beside --json FILE, else here)",
-    )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=os.cpu_count() or 1,
-        help="processes (default: all cores)",
-    )
-    parser.add_argument(
-        "--resume",
-        type=Path,
-        metavar="FILE",
-        help="checkpoint (JSONL): sets already in it are not recomputed (default: "
-        "FILE.partial.jsonl beside --json FILE, removed once the JSON is written)",
-    )
+    add_run_flags(parser, items="set", plot=f"bench-{kind}.png")
     parser.add_argument(
         "--seed",
         type=int,
@@ -149,7 +123,7 @@ def run_recorded(args: argparse.Namespace, out: Output) -> int:
         raise ConfigError(f"--workers must be at least 1, got {args.workers}")
     if args.json_file == STDOUT:
         out = Output(json_mode=True, verbosity=out.verbosity)
-    json_path = None if args.json_file in (None, STDOUT) else Path(args.json_file)
+    json_path = json_target(args.json_file)
     start = time.perf_counter()
     dataset = load_dataset(args.data, seed=args.seed)
     for warning in dataset.warnings:
