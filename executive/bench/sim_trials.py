@@ -288,6 +288,7 @@ def run_scene(spec: SceneSpec, *, models: Any) -> SceneResult:
     from drivers.sim_world import SimSession, SimWorldSettings
     from executive.behaviours.score import ScorersRanker
     from executive.trees.macgyver import Timeouts
+    from scorers.graspability import Gripper
 
     started = time.perf_counter()
     timeouts = Timeouts()
@@ -296,7 +297,8 @@ def run_scene(spec: SceneSpec, *, models: Any) -> SceneResult:
     try:
         observations, warnings = observe(devices, timeouts=timeouts)
         ranked_at = time.perf_counter()
-        ranker = ScorersRanker(models=models, mode="macgyver")
+        # The run's default robot: a Panda's gripper decides what can be held.
+        ranker = ScorersRanker(models=models, mode="macgyver", gripper=Gripper())
         ranking = feasible_ranking(ranker, spec.action, observations, spec.strategy)
         rank_seconds = time.perf_counter() - ranked_at
         chosen = ranking if spec.limit is None else ranking[: spec.limit]
