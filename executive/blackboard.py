@@ -160,8 +160,7 @@ class RankingEntry:
 
 
 #: What a failed attempt blames an object for: it could not be held ("hold"), or it was
-#: the working end (substitute or action part) of a tool that was built and did not work
-#: ("work").
+#: the action part of a construction that was built and did not work ("work").
 BlameRole = Literal["hold", "work"]
 
 

@@ -1,13 +1,15 @@
 """Which candidate next: rank order, with candidates that lean on a blamed object postponed.
 
-A failed attempt tells more than "this candidate failed". When the action ran and did
-not work, the working end was most likely at fault (the coin's edge too thick to slide
-under the pancake fails the coin on tongs as surely as the coin on a stick); when the
-hand could not pick the handle, every candidate held by that handle will fail the same
-way. So after each failure the candidates still to try are re-ordered, stably: those
-that need a blamed object in the role it failed in go after all the others. Nothing is
-dropped, so a ranking is still tried to the end when nothing else works; only the order
-changes, and the attempt history keeps each candidate's original rank.
+A failed attempt tells more than "this candidate failed". When a construction was built,
+ran and did not work, its action part was most likely at fault (a coin's edge too thick
+to slide under the pancake fails the coin on tongs as surely as the coin on a stick, and
+the coin alone); when the hand could not pick the held object, every candidate held by
+it will fail the same way. A substitute that fails alone blames nothing: it may only be
+too short, which is what a handle is for. After each failure the candidates still to try
+are re-ordered, stably: those that need a blamed object in the role it failed in go
+after all the others. Nothing is dropped, so a ranking is still tried to the end when
+nothing else works; only the order changes, and the attempt history keeps each
+candidate's original rank.
 """
 
 from __future__ import annotations

@@ -56,7 +56,11 @@ class Validate(DeviceSteps):
         outcome = self._outcome
         verdict = "success" if outcome.success else "failed"
         candidate: bb.RankingEntry = self.board.get(bb.CANDIDATE)
-        blame = None if outcome.success else bb.Blame(role="work", object=candidate.objects[0])
+        blame = None
+        if not outcome.success and candidate.kind == "construction":
+            # Its action part failed even with a handle; a substitute that fails alone
+            # (too short, say) may still work with one, so it blames nothing.
+            blame = bb.Blame(role="work", object=candidate.objects[0])
         self.board.set(
             bb.ATTEMPT_OUTCOME,
             bb.AttemptOutcome(outcome=verdict, reason=outcome.reason, blame=blame),

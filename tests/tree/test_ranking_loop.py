@@ -138,8 +138,8 @@ def test_events_announce_each_attempt_in_order_even_within_one_tick() -> None:
 # -- postponing what a failure blamed ----------------------------------------------------
 
 SPONGE_FIRST = (
-    FakeCandidate(kind="substitute", objects=("sponge",), score=1.9),
-    FakeCandidate(kind="construction", objects=("sponge", "stick"), score=1.8, attachment="pierce"),
+    FakeCandidate(kind="construction", objects=("sponge", "stick"), score=1.9, attachment="pierce"),
+    FakeCandidate(kind="construction", objects=("sponge", "spoon"), score=1.8, attachment="pierce"),
     FakeCandidate(kind="substitute", objects=("spoon",), score=1.6),
     FakeCandidate(
         kind="construction", objects=("foam_strip", "stick"), score=1.5, attachment="pierce"
@@ -151,7 +151,7 @@ def _tried(report) -> list[int]:
     return [attempt.rank for attempt in report.attempts]
 
 
-def test_a_working_end_that_failed_is_tried_again_only_after_fresh_ideas() -> None:
+def test_an_action_part_that_failed_is_tried_again_only_after_fresh_ideas() -> None:
     postponed = finish(
         make_run(
             devices=mock_devices(arm=MockArm(successful_tools=["foam_strip+stick"])),
@@ -165,15 +165,27 @@ def test_a_working_end_that_failed_is_tried_again_only_after_fresh_ideas() -> No
             postpone=False,
         )
     )
-    # The sponge did not work as a tool: the sponge on a stick waits behind the spoon.
+    # The sponge on a stick did not work: the sponge on a spoon waits behind the spoon.
     assert _tried(postponed) == [1, 3, 4] and postponed.success
     assert _tried(in_order) == [1, 2, 3, 4] and in_order.success
+
+
+def test_a_substitute_that_fails_alone_blames_nothing() -> None:
+    ranking = (
+        FakeCandidate(kind="substitute", objects=("sponge",), score=1.9),
+        SPONGE_FIRST[0],
+        SPONGE_FIRST[2],
+    )
+    arm = MockArm(successful_tools=["sponge+stick"])
+    report = finish(make_run(devices=mock_devices(arm=arm), ranking=ranking))
+    # Too short alone, perhaps: the sponge on a stick comes next, in rank order.
+    assert _tried(report) == [1, 2] and report.success
 
 
 def test_a_handle_the_hand_could_not_pick_is_postponed() -> None:
     arm = MockArm(successful_tools=["spoon"])
     arm.script.add("pick", key="stick", error=GraspFailed(target="stick", detail="too wide"))
-    ranking = (SPONGE_FIRST[1], SPONGE_FIRST[3], SPONGE_FIRST[2])
+    ranking = (SPONGE_FIRST[0], SPONGE_FIRST[3], SPONGE_FIRST[2])
     report = finish(make_run(devices=mock_devices(arm=arm), ranking=ranking))
     # foam_strip+stick needs the stick in hand too: the spoon goes first.
     assert _tried(report) == [1, 3] and report.success
