@@ -16,31 +16,21 @@ says which objective each strategy uses and how it becomes the ranking score.
 
 from __future__ import annotations
 
-from enum import Enum
-
 import numpy as np
 
-from scorers.errors import ConfigError
+from scorers.choices import Choice
 
 RULE_THRESHOLD = 1.0
 RULE_SUBSTITUTE_SCORE = 10.0
 RULE_CONSTRUCTION_SCORE = 0.0
 
 
-class Strategy(str, Enum):
+class Strategy(Choice):
     """Arbitration strategy, by its CLI name."""
 
     DIRECT = "direct"
     RULE = "rule"
     SUBSTITUTION = "substitution"
-
-    @classmethod
-    def parse(cls, name: str | Strategy) -> Strategy:
-        try:
-            return cls(name)
-        except ValueError:
-            known = ", ".join(strategy.value for strategy in cls)
-            raise ConfigError(f"unknown strategy '{name}' (known: {known})") from None
 
     @property
     def joint_constructions(self) -> bool:

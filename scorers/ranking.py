@@ -17,7 +17,6 @@ import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from enum import Enum
 from typing import Any, Protocol
 
 import numpy as np
@@ -37,6 +36,7 @@ from scorers.attachment import (
     parse_capabilities,
     phi_att,
 )
+from scorers.choices import Choice
 from scorers.errors import ConfigError, InputError
 from scorers.graspability import Gripper, graspability, with_footprint
 from scorers.grasps import grasp_sites
@@ -102,20 +102,12 @@ class ScoringModels:
         )
 
 
-class Mode(str, Enum):
+class Mode(Choice):
     """Which kinds of candidates a ranking holds."""
 
     MACGYVER = "macgyver"
     CONSTRUCTION = "construction"
     SUBSTITUTION = "substitution"
-
-    @classmethod
-    def parse(cls, name: str | Mode) -> Mode:
-        try:
-            return cls(name)
-        except ValueError:
-            known = ", ".join(mode.value for mode in cls)
-            raise ConfigError(f"unknown mode '{name}' (known: {known})") from None
 
 
 @dataclass(frozen=True)
@@ -288,8 +280,10 @@ def _geometries(
         points = obj.points
         if len(points) > GEOMETRY_POINTS:
             points = points[rng.choice(len(points), GEOMETRY_POINTS, replace=False)]
-        searched = obj.points if up is None else with_footprint(obj.points, np.asarray(up))
-        sites = grasp_sites(searched, seed=seed) if held else None
+        sites = None
+        if held:
+            searched = obj.points if up is None else with_footprint(obj.points, np.asarray(up))
+            sites = grasp_sites(searched, seed=seed)
         geometries.append(
             PartGeometry(
                 name=obj.name,

@@ -38,6 +38,7 @@ class Build(DeviceSteps):
         self._pick_timeout = pick_timeout
         self._attach_timeout = attach_timeout
         self._candidate: bb.RankingEntry | None = None
+        self._pick: Step | None = None
 
     def _observed(self, name: str) -> bb.Observation:
         for observation in bb.get(self.board, bb.OBSERVATIONS, ()):
@@ -51,13 +52,14 @@ class Build(DeviceSteps):
         candidate: bb.RankingEntry = self.board.get(bb.CANDIDATE)
         self._candidate = candidate
         parts = [self._observed(name).ref() for name in candidate.objects]
+        # The hand picks the held object first: a substitute, or a construction's handle.
+        self._pick = self._pick_step(parts[-1])
         if candidate.kind == "substitute":
-            (tool,) = parts
-            return [self._pick_step(tool)]
+            return [self._pick]
         part, handle = parts
         attachment = candidate.attachment or "grasp"
         return [
-            self._pick_step(handle),
+            self._pick,
             Step(
                 description=f"attach {part.name} to {handle.name} ({attachment})",
                 start=lambda: arm.attach(
@@ -93,7 +95,7 @@ class Build(DeviceSteps):
             self.record_fault(error, stop_arm=True)
             reason = f"device fault during {reason}"
         blame = None
-        if step.description.startswith("pick ") and self._candidate is not None:
+        if step is self._pick and self._candidate is not None:
             blame = bb.Blame(role="hold", object=self._candidate.objects[-1])
         self.board.set(
             bb.ATTEMPT_OUTCOME,
