@@ -1,12 +1,18 @@
 """End-to-end simulated runs: seeded random scenes per action, success rate, attempts, wall time.
 
 Run: ``python bench/run.py [--actions hit,scoop] [--scenes 10] [--objects 10]
-[--max-attempts K] [--strategy direct] [--in-rank-order]``. Each run is ``executive run --action A
+[--max-attempts K] [--strategy direct] [--in-rank-order] [--shape-model toolweb|sim|PATH]
+[--held-out TRIALS_DIR]``. Each run is ``executive run --action A
 --objects N --seed S`` (seeds 0..scenes-1): a fresh simulated world with N random
 objects (no ready-made substitute among them, so the tool must be built), the real
 ranker, the whole tree. Per action it prints the success rate, the mean attempts of
 the successful runs and the wall time per run (world building included).
 Targets (issue 5): success >= 90 %, mean attempts to success <= 3, a run <= 60 s.
+
+``--held-out DIR`` ranks every scene with a sim-domain shape model trained, just before
+the run, on the training trials in DIR (``executive train sim-shape --trials DIR``)
+minus every trial that used one of the scene's objects: the model has never seen a
+trial of anything on the table, so the figures say how it does on objects new to it.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,6 +60,7 @@ def one_run(
     max_attempts: int | None,
     strategy: str,
     in_rank_order: bool = False,
+    shape_model: str | None = None,
 ):
     """``executive run`` on one random scene; errors count as failed runs."""
     parser = argparse.ArgumentParser()
@@ -63,6 +71,8 @@ def one_run(
         argv.append("--in-rank-order")
     if max_attempts is not None:
         argv += ["--max-attempts", str(max_attempts)]
+    if shape_model is not None:
+        argv += ["--shape-model", shape_model]
     args = parser.parse_args(argv)
     started = time.perf_counter()
     try:
@@ -78,6 +88,35 @@ def one_run(
         for attempt in report.attempts
     )
     return RunResult(action, seed, report.success, len(report.attempts), seconds, reason, details)
+
+
+class HeldOutModels:
+    """Sim shape models that never saw a trial of a scene's objects, one per scene."""
+
+    def __init__(self, trials_dir: Path, objects: int) -> None:
+        from executive.bench import training_trials
+        from scorers.nets import configure_torch
+
+        configure_torch()
+        records = training_trials.read_records(trials_dir)
+        self.trials = training_trials.trial_set(trials_dir, records)
+        self.objects = objects
+        self.folder = Path(tempfile.mkdtemp(prefix="held-out-shape-"))
+
+    def model_for(self, action: str, seed: int) -> str:
+        """The path of a model trained without the objects of scene (action, seed)."""
+        from scorers import modelio
+        from scorers.sim_shape import MODEL_NAME, payload
+        from scorers.training import sim_shape as trainer
+        from sim.scenes import make_scene
+
+        names = set(make_scene(action, self.objects, seed).object_names)
+        used_subs, used_cons = self.trials.uses(names)
+        model = trainer.fit(self.trials.subset(~used_subs, ~used_cons), seed=0)
+        folder = self.folder / f"{action}-{seed}"
+        card = {"held_out": sorted(names)}
+        modelio.save_model(MODEL_NAME, payload(model.network, model.scaler), card, folder)
+        return str(folder)
 
 
 def summarise(action: str, results: list[RunResult]) -> str:
@@ -104,7 +143,13 @@ def main() -> None:
     parser.add_argument(
         "--in-rank-order", action="store_true", help="no postponing of blamed objects"
     )
+    parser.add_argument("--shape-model", default=None, help="toolweb, sim or a sim_shape.pt")
+    parser.add_argument(
+        "--held-out", type=Path, default=None, metavar="TRIALS_DIR",
+        help="per scene, a sim shape model trained without any trial of its objects",
+    )  # fmt: skip
     args = parser.parse_args()
+    held_out = HeldOutModels(args.held_out, args.objects) if args.held_out else None
     actions = [name.strip() for name in args.actions.split(",") if name.strip()]
     unknown = sorted(set(actions) - set(run_command.RUN_ACTIONS))
     if unknown:
@@ -113,6 +158,7 @@ def main() -> None:
     for action in actions:
         results = []
         for seed in range(args.scenes):
+            shape_model = held_out.model_for(action, seed) if held_out else args.shape_model
             result = one_run(
                 action,
                 seed,
@@ -120,6 +166,7 @@ def main() -> None:
                 max_attempts=args.max_attempts,
                 strategy=args.strategy,
                 in_rank_order=args.in_rank_order,
+                shape_model=shape_model,
             )
             results.append(result)
             verdict = "success" if result.success else "failed "

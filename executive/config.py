@@ -24,6 +24,12 @@ optional ``[sim]`` section for the simulated world::
     workspace = [[0.2, -0.4, 0.6], [0.9, 0.4, 1.2]]   # world-frame box to crop to first
     min_height = 0.008    # any scorers.segmentation.SegmentationParams field
 
+    [scoring]
+    shape = "sim"         # shape scorers: "toolweb" (real scans), "sim" (learned from
+                          # the simulator's trials) or a sim_shape.pt path; default:
+                          # "sim" when the camera's views are the simulator's (a sim
+                          # camera, or serve-sim with --scene/--objects), else "toolweb"
+
 Every device key but ``backend`` is the backend's own setting (see its module in
 ``drivers/``). A device without ``backend`` uses the one ``--backend`` implies:
 ``sim`` -> the "sim" backends; ``hardware`` -> the "zenoh" backends, when they are
@@ -56,7 +62,9 @@ SIM_KEYS: tuple[str, ...] = ("scene", "action", "objects", "seed", "gui")
 GRIPPER_KEYS: tuple[str, ...] = ("max_width", "pad", "margin", "friction_deg")
 #: Keys of the optional [segmentation] section (SegmentationParams' fields).
 SEGMENTATION_KEYS: tuple[str, ...] = tuple(f.name for f in fields(SegmentationParams))
-SECTIONS: tuple[str, ...] = (*DEVICE_KINDS, "sim", "gripper", "segmentation")
+#: Keys of the optional [scoring] section.
+SCORING_KEYS: tuple[str, ...] = ("shape",)
+SECTIONS: tuple[str, ...] = (*DEVICE_KINDS, "sim", "gripper", "segmentation", "scoring")
 
 
 @dataclass(frozen=True)
@@ -67,7 +75,15 @@ class RobotConfig:
     sim: dict[str, Any] = field(default_factory=dict)
     gripper: Gripper = field(default_factory=Gripper)
     segmentation: SegmentationParams | None = None
+    shape: str | None = None
     source: str = "defaults"
+
+    def shape_scorers(self, *, served_sim: bool = False) -> str:
+        """The shape scorers to rank with: as configured, else the domain the camera's
+        views come from ("sim" for a simulated camera or a served simulator)."""
+        if self.shape is not None:
+            return self.shape
+        return "sim" if served_sim or self.backend("camera") == "sim" else "toolweb"
 
     def backend(self, kind: str) -> str:
         """The backend name of one device."""
@@ -134,8 +150,24 @@ def robot_config(
         sim=sim,
         gripper=gripper,
         segmentation=segmentation,
+        shape=_shape(_section(data, "scoring", SCORING_KEYS, where), where),
         source=source or "defaults",
     )
+
+
+def _shape(settings: Mapping[str, Any], where: str) -> str | None:
+    """The configured shape scorers (None: not configured)."""
+    from scorers.ranking import SHAPE_DOMAINS  # the ranking's own list (imports numpy, scipy)
+
+    if "shape" not in settings:
+        return None
+    shape = settings["shape"]
+    if not isinstance(shape, str) or (shape not in SHAPE_DOMAINS and not Path(shape).exists()):
+        raise ConfigError(
+            f"{where}: [scoring] shape must be one of {', '.join(SHAPE_DOMAINS)} or the path "
+            f"of a sim_shape model, got {shape!r}"
+        )
+    return str(shape)
 
 
 def _section(data: Mapping[str, Any], name: str, keys: tuple[str, ...], where: str) -> dict:

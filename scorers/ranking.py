@@ -17,6 +17,7 @@ import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -47,6 +48,10 @@ N_WAVELENGTHS = 331
 GEOMETRY_POINTS = 1024
 
 
+#: The shape scorers :meth:`ScoringModels.load` offers.
+SHAPE_DOMAINS: tuple[str, ...] = ("toolweb", "sim")
+
+
 class MaterialScorer(Protocol):
     def phi_mat(self, spectra: np.ndarray, action: str) -> np.ndarray: ...
 
@@ -62,7 +67,7 @@ class JointShapeScorer(Protocol):
 class PartShapeScorer(Protocol):
     def p_part(self, esf: np.ndarray, action: str) -> np.ndarray: ...
 
-    def p_handle(self, esf: np.ndarray) -> np.ndarray: ...
+    def p_handle(self, esf: np.ndarray, action: str) -> np.ndarray: ...
 
 
 FeatureFunction = Callable[[np.ndarray], np.ndarray]
@@ -81,25 +86,52 @@ class ScoringModels:
     features: FeatureFunction
 
     @classmethod
-    def load(cls, *, esf_seed: int = 0) -> ScoringModels:
-        """The shipped models, ESF with a fixed seed, canonical tools from the shape data."""
+    def load(cls, *, esf_seed: int = 0, shape: str = "toolweb") -> ScoringModels:
+        """The shipped models, ESF with a fixed seed, canonical tools from the shape data.
+
+        ``shape`` picks the shape scorers: "toolweb" (the networks trained on real
+        ToolWeb scans, features = ESF), "sim" (:mod:`scorers.sim_shape`, learned from
+        the simulator's trials; features = ESF + extents, clouds with z up), or the path
+        of another sim-domain model (a ``sim_shape.pt`` or the folder holding it).
+        """
         from scorers import esf as esf_module
-        from scorers import shape
+        from scorers import shape as shape_module
         from scorers.material import MaterialModel
         from scorers.pierce import PierceModel
 
         def canonical(action: str) -> CanonicalTool:
-            record = shape.canonical_tool_record(action)
+            record = shape_module.canonical_tool_record(action)
             return CanonicalTool.from_cloud(record.points, action=action, head_mask=record.head)
 
-        return cls(
+        sim_path = _sim_model_path(shape)
+        models = cls(
             material=MaterialModel.load(),
             pierce=PierceModel.load(),
-            joint_shape=shape.JointShapeModel.load(),
-            part_shape=shape.PartShapeModel.load(),
+            joint_shape=shape_module.JointShapeModel.load(),
+            part_shape=shape_module.PartShapeModel.load(),
             canonical_tool=canonical,
             features=lambda points: esf_module.esf(points, seed=esf_seed),
         )
+        if shape != "toolweb":
+            from scorers.sim_shape import SimShapeModel, descriptor
+
+            sim_model = SimShapeModel.load(sim_path)
+            models.joint_shape = models.part_shape = sim_model
+            models.features = lambda points: descriptor(points, esf_seed=esf_seed)
+        return models
+
+
+def _sim_model_path(shape: str) -> Path | None:
+    """None for the shipped models; the path of a sim-domain model given by path."""
+    if shape in SHAPE_DOMAINS:
+        return None
+    path = Path(shape)
+    if not path.exists():
+        raise ConfigError(
+            f"shape scorers {shape!r}: neither one of {', '.join(SHAPE_DOMAINS)} "
+            "nor an existing sim_shape model file or folder"
+        )
+    return path
 
 
 class Mode(Choice):
@@ -237,7 +269,7 @@ def score_objects(
     p_part = p_handle = None
     if parts:
         p_part = np.asarray(models.part_shape.p_part(esf, action), dtype=np.float64)
-        p_handle = np.asarray(models.part_shape.p_handle(esf), dtype=np.float64)
+        p_handle = np.asarray(models.part_shape.p_handle(esf, action), dtype=np.float64)
     return ObjectScores(
         esf=esf,
         phi_shape=np.asarray(models.joint_shape.phi_shape(esf, action), dtype=np.float64),

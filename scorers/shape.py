@@ -203,8 +203,12 @@ class PartShapeModel:
         check_action(action)
         return self._probability(esf, action, "ESF features of action parts")
 
-    def p_handle(self, esf: np.ndarray) -> np.ndarray:
-        """p(handle | h): how well each row's object serves as a handle."""
+    def p_handle(self, esf: np.ndarray, action: str | None = None) -> np.ndarray:
+        """p(handle | h): how well each row's object serves as a handle.
+
+        ``action`` is accepted as the ranking passes it; ToolWeb's handle classifier is
+        one for all actions.
+        """
         return self._probability(esf, HANDLE, "ESF features of handles")
 
     def phi_shape(self, part_esf: np.ndarray, handle_esf: np.ndarray, action: str) -> np.ndarray:

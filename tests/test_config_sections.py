@@ -1,4 +1,4 @@
-"""The robot configuration's [gripper] and [segmentation] sections."""
+"""The robot configuration's [gripper], [segmentation] and [scoring] sections."""
 
 from __future__ import annotations
 
@@ -64,3 +64,22 @@ def test_segmentation_settings_for_a_real_camera(tmp_path):
 def test_bad_segmentation_settings_are_named(section, message):
     with pytest.raises(ConfigError, match=message):
         robot_config("sim", {"segmentation": section}, source="r.toml")
+
+
+def test_the_shape_scorers_follow_where_the_camera_views_come_from():
+    assert robot_config("sim").shape_scorers() == "sim"
+    camera_over_zenoh = {"camera": {"backend": "zenoh"}}
+    assert robot_config("sim", camera_over_zenoh).shape_scorers() == "toolweb"
+    assert robot_config("sim", camera_over_zenoh).shape_scorers(served_sim=True) == "sim"
+    configured = {"camera": {"backend": "sim"}, "scoring": {"shape": "toolweb"}}
+    assert robot_config("sim", configured).shape_scorers() == "toolweb"
+
+
+def test_a_shape_model_by_path_must_exist(tmp_path):
+    model = tmp_path / "sim_shape.pt"
+    with pytest.raises(ConfigError, match=r"r.toml: \[scoring\] shape must be one of"):
+        robot_config("sim", {"scoring": {"shape": str(model)}}, source="r.toml")
+    model.write_bytes(b"")
+    assert robot_config("sim", {"scoring": {"shape": str(model)}}).shape == str(model)
+    with pytest.raises(ConfigError, match=r"\[scoring\] has unknown setting\(s\) material"):
+        robot_config("sim", {"scoring": {"material": "x"}}, source="r.toml")

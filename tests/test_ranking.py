@@ -105,7 +105,7 @@ class FakePartShapeModel:
         self.calls += 1
         return np.asarray(esf)[:, 1].astype(np.float64)
 
-    def p_handle(self, esf: np.ndarray) -> np.ndarray:
+    def p_handle(self, esf: np.ndarray, action: str | None = None) -> np.ndarray:
         self.calls += 1
         return np.asarray(esf)[:, 2].astype(np.float64)
 

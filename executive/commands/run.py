@@ -87,6 +87,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="try the ranking strictly in order (default: after a failure, candidates that "
         "need the object it blamed go last)",
     )
+    parser.add_argument(
+        "--shape-model",
+        metavar="toolweb|sim|PATH",
+        help="shape scorers: toolweb (trained on real scans), sim (learned from the "
+        "simulator's trials) or the path of a sim_shape.pt trained by `executive train "
+        "sim-shape --out DIR`; default: the configuration's [scoring] shape, which is sim "
+        "when the camera is simulated",
+    )
     parser.add_argument("--gui", action="store_true", help="open the simulator's window")
     parser.add_argument(
         "--config", type=Path, help="robot configuration TOML (see executive/config.py)"
@@ -287,7 +295,10 @@ def execute(
         raise ConfigError("--gui is for the simulator (--backend sim)")
     elif args.seed is not None and args.objects is None:
         raise ConfigError("--seed lays out a random scene: give --objects N with it")
-    models = ScoringModels.load()  # before the world: a missing model is a setup error
+    # Before the world: a missing model is a setup error.
+    served_sim = not config.simulated and (args.scene is not None or args.objects is not None)
+    shape = args.shape_model or config.shape_scorers(served_sim=served_sim)
+    models = ScoringModels.load(shape=shape)
     shared = SharedResources()
     params: SegmentationParams | None = None
     capabilities: dict[str, Any] = {}

@@ -26,8 +26,11 @@ EXAMPLES = [
     "executive train all --seed 0",
     "executive train pierce --data ../shared/data --out /tmp/models",
     "executive train material --smm50 smm50.pkl --out /tmp/models",
+    "executive train sim-shape --trials runs/sim-trials --workers 2",
 ]
-TARGETS = ("material", "pierce", "shape", "all")
+#: ``all`` is every model trained from the shared data; ``sim-shape`` learns from the
+#: simulator's own trials instead (it runs them first: about 15 minutes on 2 cores).
+TARGETS = ("material", "pierce", "shape", "sim-shape", "all")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,6 +48,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--smm50", type=Path, default=None, metavar="PICKLE",
         help="also train material/pierce on an SMM50 pickle [X, y, objects, wavelengths]",
+    )  # fmt: skip
+    parser.add_argument(
+        "--trials", type=Path, default=Path("runs/sim-trials"), metavar="DIR",
+        help="sim-shape: folder of simulator trials, made or completed first "
+        "(default: runs/sim-trials)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--scenes", type=int, default=10, metavar="N",
+        help="sim-shape: training scenes per action (default 10)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--workers", type=int, default=2, metavar="N",
+        help="sim-shape: simulator processes running the trials (default 2)",
     )  # fmt: skip
     parser.add_argument(
         "--no-validation", action="store_true",
@@ -81,12 +97,31 @@ def _train_shape(data: Path, out_dir: Path, seed: int, progress, args) -> dict:
     return train_shape(data, out_dir, seed, progress)
 
 
-TRAINERS = {"material": _train_material, "pierce": _train_pierce, "shape": _train_shape}
+def _train_sim_shape(data: Path | None, out_dir: Path, seed: int, progress, args) -> dict:
+    from executive.bench.sim_shape_training import train_sim_shape
+
+    return train_sim_shape(
+        args.trials,
+        out_dir,
+        seed,
+        progress,
+        scenes=args.scenes,
+        workers=args.workers,
+        validate=not args.no_validation,
+    )
+
+
+TRAINERS = {
+    "material": _train_material,
+    "pierce": _train_pierce,
+    "shape": _train_shape,
+    "sim-shape": _train_sim_shape,
+}
 
 
 def run(args: argparse.Namespace, out: Output) -> int:
     """Train the chosen model(s) one after the other; report where each went."""
-    data = require_data("", args.data)
+    data = None if args.target == "sim-shape" else require_data("", args.data)
     out_dir = args.out if args.out is not None else MODELS_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     configure_torch()
@@ -94,7 +129,8 @@ def run(args: argparse.Namespace, out: Output) -> int:
     summary = {}
     for target in targets:
         started = time.monotonic()
-        out.info(f"training {target} (seed {args.seed}) from {data}")
+        source = args.trials if target == "sim-shape" else data
+        out.info(f"training {target} (seed {args.seed}) from {source}")
         card = TRAINERS[target](data, out_dir, args.seed, out.track, args)
         seconds = time.monotonic() - started
         summary[target] = {"seconds": round(seconds, 1), "card": card}
@@ -115,4 +151,14 @@ def _headline(target: str, card: dict) -> str:
         )
     if target == "pierce" and validation:
         return f"pierceability accuracy {validation['accuracy']:.1%} ({validation['scheme']})"
+    if target == "sim-shape" and validation:
+        overall = validation["held_out_auc"]["all"]
+        return (
+            f"held-out AUC substitutes {_fraction(overall['substitute'])}, "
+            f"constructions {_fraction(overall['construction'])} ({validation['scheme']})"
+        )
     return "see the model card" if isinstance(card, dict) else ""
+
+
+def _fraction(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.3f}"

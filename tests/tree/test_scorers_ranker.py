@@ -43,7 +43,7 @@ class _PartShape:
     def p_part(self, esf: np.ndarray, action: str) -> np.ndarray:
         return np.asarray(esf)[:, 1]
 
-    def p_handle(self, esf: np.ndarray) -> np.ndarray:
+    def p_handle(self, esf: np.ndarray, action: str | None = None) -> np.ndarray:
         return np.asarray(esf)[:, 2]
 
 

@@ -1,0 +1,281 @@
+"""Physics-labelled training data from the simulator, for the sim-domain shape scorers.
+
+The shipped shape networks learned what a tool looks like from ToolWeb scans; the
+simulator's procedural objects look like none of them, so those networks score almost
+every simulated object near 0 and the material term decides alone. This module lets
+the simulator's physics label its own objects instead:
+
+- a *training scene* is ``sim.scenes.make_scene(action, objects, seed)`` (seeds from
+  :data:`FIRST_SEED` on, never the seeds the benchmarks use; every other scene holds a
+  known-good substitute so both outcomes of a substitute occur);
+- it is observed exactly as ``executive run`` observes (render, segment, scan) and
+  ranked by the shipped ranker, for the attachment plans;
+- every feasible substitute is tried, then up to :data:`CONSTRUCTIONS` feasible
+  constructions: the scene's known-good ones, the ranker's top ones, and a seeded
+  random draw of the rest (so a construction's label does not depend only on what the
+  current ranking likes);
+- each object's segmented points (what the executive saw) go to ``NAME.npz`` and each
+  trial's outcome to ``trials.jsonl`` in the output folder, one line per scene.
+
+A rerun with the same folder skips the scenes already recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scorers.errors import ConfigError, InputError
+
+#: The first training seed: far from the seeds benchmarks and demos use (0-99).
+FIRST_SEED = 1000
+#: Constructions tried per scene (the known-good ones, the ranker's top, random others).
+CONSTRUCTIONS = 8
+#: Of those, how many come from the top of the ranking.
+TOP_CONSTRUCTIONS = 3
+TRIALS_FILE = "trials.jsonl"
+ACTIONS = ("hit", "scoop", "flip", "screw", "rake", "squeegee")
+
+
+@dataclass(frozen=True)
+class TrainingScene:
+    """One training scene: ``make_scene(action, objects, seed, substitute=...)``."""
+
+    action: str
+    seed: int
+    objects: int = 10
+    substitute: bool = False
+
+    @property
+    def key(self) -> str:
+        return f"{self.action}-seed{self.seed}-n{self.objects}" + (
+            "-sub" if self.substitute else ""
+        )
+
+
+def training_scenes(scenes_per_action: int, *, objects: int = 10) -> list[TrainingScene]:
+    """``scenes_per_action`` scenes for each action; odd ones hold a known-good substitute."""
+    if scenes_per_action < 1:
+        raise ConfigError(f"scenes per action must be at least 1, got {scenes_per_action}")
+    return [
+        TrainingScene(action, FIRST_SEED + k, objects, substitute=bool(k % 2))
+        for k in range(scenes_per_action)
+        for action in ACTIONS
+    ]
+
+
+def choose_constructions(
+    ranking: Sequence[Any], known_good: set[tuple[str, str]], rng: np.random.Generator
+) -> list[Any]:
+    """The constructions to try: known-good, then the top ones, then random others."""
+    constructions = [entry for entry in ranking if entry.kind == "construction"]
+    chosen = [entry for entry in constructions if tuple(entry.objects[:2]) in known_good]
+    for entry in constructions[:TOP_CONSTRUCTIONS]:
+        if entry not in chosen:
+            chosen.append(entry)
+    rest = [entry for entry in constructions if entry not in chosen]
+    room = max(0, CONSTRUCTIONS - len(chosen))
+    if rest and room:
+        picks = rng.choice(len(rest), size=min(room, len(rest)), replace=False)
+        chosen.extend(rest[i] for i in sorted(picks))
+    return chosen[:CONSTRUCTIONS] if len(chosen) > CONSTRUCTIONS else chosen
+
+
+def run_training_scene(spec: TrainingScene, *, models: Any, out_dir: Path) -> dict[str, Any]:
+    """Observe, rank and try ``spec``'s candidates; write the points; return the record."""
+    from executive.behaviours.score import ScorersRanker
+    from executive.bench.sim_trials import (
+        SceneSession,
+        SimDevices,
+        feasible_ranking,
+        observe,
+        try_candidate,
+    )
+    from executive.trees.macgyver import Timeouts
+    from scorers.graspability import Gripper
+    from sim.scenes import make_scene
+
+    started = time.perf_counter()
+    scene = make_scene(spec.action, spec.objects, spec.seed, substitute=spec.substitute)
+    devices = SimDevices(SceneSession(scene, seed=spec.seed))
+    timeouts = Timeouts()
+    try:
+        observations, warnings = observe(devices, timeouts=timeouts)
+        ranker = ScorersRanker(models=models, mode="macgyver", gripper=Gripper())
+        ranking = feasible_ranking(ranker, spec.action, observations, "direct")
+        known = {(c.part, c.handle) for c in scene.constructions}
+        rng = np.random.default_rng([spec.seed, ACTIONS.index(spec.action)])
+        chosen = [e for e in ranking if e.kind == "substitute"]
+        chosen += choose_constructions(ranking, known, rng)
+        refs = {observation.name: observation.ref() for observation in observations}
+        trials = [
+            try_candidate(devices, entry, refs, spec.action, timeouts=timeouts).to_json()
+            for entry in chosen
+        ]
+    finally:
+        devices.close()
+    points = {observation.name: observation.points for observation in observations}
+    np.savez_compressed(out_dir / f"{spec.key}.npz", **_float32(points))
+    return {
+        "id": spec.key,
+        "scene": asdict(spec),
+        "objects": list(scene.object_names),
+        "observed": sorted(points),
+        "known_good": sorted([list(pair) for pair in known]),
+        "known_substitutes": list(scene.substitutes),
+        "trials": trials,
+        "warnings": list(warnings),
+        "seconds": round(time.perf_counter() - started, 3),
+    }
+
+
+def _float32(points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {name: np.asarray(cloud, dtype=np.float32) for name, cloud in points.items()}
+
+
+# --- reading what was recorded ----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LabelledTrial:
+    """One recorded trial with the points of the objects it used."""
+
+    scene: str
+    action: str
+    kind: str
+    objects: tuple[str, ...]
+    outcome: str
+    reason: str
+
+
+def read_records(out_dir: Path) -> list[dict[str, Any]]:
+    """The scene records in ``out_dir/trials.jsonl`` (a partial last line is ignored)."""
+    path = out_dir / TRIALS_FILE
+    if not path.exists():
+        return []
+    records = []
+    lines = path.read_text(encoding="utf-8").splitlines()
+    for number, line in enumerate(lines, 1):
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            if number == len(lines):
+                break  # a run killed mid-write: that scene is redone
+            raise InputError(f"{path}: line {number} is not valid JSON") from None
+    return records
+
+
+def scene_points(out_dir: Path, record: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The observed points of every object of a recorded scene."""
+    path = out_dir / f"{record['id']}.npz"
+    if not path.exists():
+        raise InputError(f"{path}: missing (the points of scene {record['id']})")
+    with np.load(path) as data:
+        return {name: np.asarray(data[name], dtype=np.float64) for name in data.files}
+
+
+# --- running the scenes -------------------------------------------------------------------
+
+_MODELS: Any = None
+
+
+def _init_worker() -> None:
+    global _MODELS
+    from scorers.nets import configure_torch
+    from scorers.ranking import ScoringModels
+
+    configure_torch(1)
+    _MODELS = ScoringModels.load()
+
+
+def _run_one(job: tuple[TrainingScene, Path]) -> dict[str, Any]:
+    from scorers.errors import MacgyverError
+
+    spec, out_dir = job
+    try:
+        return run_training_scene(spec, models=_MODELS, out_dir=out_dir)
+    except MacgyverError as error:
+        return {"id": spec.key, "scene": asdict(spec), "error": str(error), "trials": []}
+
+
+def _records(jobs: Sequence[tuple[TrainingScene, Path]], workers: int) -> Iterator[dict]:
+    if workers <= 1 or len(jobs) <= 1:
+        _init_worker()
+        for job in jobs:
+            yield _run_one(job)
+        return
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
+        yield from pool.imap_unordered(_run_one, jobs)
+
+
+def generate(
+    out_dir: Path, scenes: Sequence[TrainingScene], *, workers: int = 1, track=None
+) -> list[dict[str, Any]]:
+    """Run the scenes not yet in ``out_dir``; every record there, old and new."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    done = {record["id"] for record in read_records(out_dir)}
+    pending = [(spec, out_dir) for spec in scenes if spec.key not in done]
+    path = out_dir / TRIALS_FILE
+    raw = path.read_bytes() if path.exists() else b""
+    if raw and not raw.endswith(b"\n"):
+        path.write_bytes(raw[: raw.rfind(b"\n") + 1])
+    records = _records(pending, workers)
+    if track is not None:
+        records = track(records, total=len(pending), label="training scenes")
+    with open(path, "a", encoding="utf-8") as handle:
+        for record in records:
+            handle.write(json.dumps(record, allow_nan=False) + "\n")
+            handle.flush()
+    wanted = {spec.key for spec in scenes}
+    return [record for record in read_records(out_dir) if record["id"] in wanted]
+
+
+# --- from records to a training set --------------------------------------------------------
+
+
+def usable(trial: dict[str, Any]) -> bool:
+    """Whether a trial's outcome says something about shape.
+
+    A simulator error says nothing; neither does an attachment the arm could not make
+    (the attachment term's business, not the shapes'): the arm's message for it starts
+    "cannot attach". A pick that failed counts as not working: the robot could not use it.
+    """
+    if trial["outcome"] == "error":
+        return False
+    return not (trial["outcome"] == "build_failed" and "cannot attach" in trial["reason"])
+
+
+def trial_set(out_dir: Path, records: Sequence[dict[str, Any]], *, esf_seed: int = 0, track=None):
+    """A :class:`scorers.training.sim_shape.TrialSet` of the recorded scenes' trials."""
+    from scorers.sim_shape import descriptor
+    from scorers.training.sim_shape import TrialSet
+
+    descriptors, rows, substitutes, constructions = [], [], [], []
+    scenes = [record for record in records if "error" not in record]
+    iterator = scenes if track is None else track(scenes, total=len(scenes), label="descriptors")
+    for record in iterator:
+        points = scene_points(out_dir, record)
+        row_of = {}
+        for name in sorted(points):
+            row_of[name] = len(rows)
+            rows.append(name)
+            descriptors.append(descriptor(points[name], esf_seed=esf_seed))
+        action = record["scene"]["action"]
+        for trial in filter(usable, record["trials"]):
+            worked = trial["outcome"] == "success"
+            names = trial["objects"]
+            if trial["kind"] == "substitute":
+                substitutes.append((row_of[names[0]], action, worked))
+            else:
+                constructions.append((row_of[names[0]], row_of[names[1]], action, worked))
+    if not rows:
+        raise InputError(f"{out_dir}: no recorded training scenes")
+    return TrialSet(np.stack(descriptors), rows, substitutes, constructions)
