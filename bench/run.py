@@ -95,11 +95,12 @@ class HeldOutModels:
 
     def __init__(self, trials_dir: Path, objects: int) -> None:
         from executive.bench import training_trials
+        from executive.bench.sim_shape_training import labelled_trials
         from scorers.nets import configure_torch
 
         configure_torch()
         records = training_trials.read_records(trials_dir)
-        self.trials = training_trials.trial_set(trials_dir, records)
+        self.trials = labelled_trials(trials_dir, records)
         self.objects = objects
         self.folder = Path(tempfile.mkdtemp(prefix="held-out-shape-"))
 

@@ -75,6 +75,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--strategy", default="direct", choices=STRATEGIES, help="arbitration (default direct)"
     )
+    parser.add_argument(
+        "--shape-model",
+        default="sim",
+        metavar="toolweb|sim|PATH",
+        help="shape scorers, as executive run's (default sim: the simulator's own)",
+    )
     parallel.add_run_flags(parser, items="scene", plot="bench-sim.png")
     parser.add_argument("--markdown", action="store_true", help="print the table as markdown")
 
@@ -266,6 +272,7 @@ def scene_specs(args: argparse.Namespace) -> list[SceneSpec]:
             objects=args.objects,
             limit=limit,
             strategy=args.strategy,
+            shape=args.shape_model,
         )
         for action in actions
         for index in range(1, args.sets + 1)
@@ -280,20 +287,27 @@ def checkpoint_header(args: argparse.Namespace) -> dict[str, Any]:
         "objects": args.objects,
         "limit": None if args.limit == 0 else args.limit,
         "strategy": args.strategy,
+        "shape": args.shape_model,
     }
 
 
-_MODELS: Any = None
+#: A worker's models, loaded once per shape scorers.
+_MODELS: dict[str, Any] = {}
 
 
 def _init_worker() -> None:
-    """A worker: one torch thread, the shipped models loaded once."""
-    global _MODELS
+    """A worker: one torch thread."""
     from scorers.nets import configure_torch
-    from scorers.ranking import ScoringModels
 
     configure_torch(1)
-    _MODELS = ScoringModels.load()
+
+
+def _models(shape: str) -> Any:
+    from scorers.ranking import ScoringModels
+
+    if shape not in _MODELS:
+        _MODELS[shape] = ScoringModels.load(shape=shape)
+    return _MODELS[shape]
 
 
 def _run_one(spec: SceneSpec) -> dict[str, Any]:
@@ -303,7 +317,7 @@ def _run_one(spec: SceneSpec) -> dict[str, Any]:
 
     started = time.perf_counter()
     try:
-        record = run_scene(spec, models=_MODELS).to_json()
+        record = run_scene(spec, models=_models(spec.shape)).to_json()
     except MacgyverError as error:
         record = {"key": spec.key(), "spec": asdict(spec), "error": str(error)}
     record["id"] = spec.key()

@@ -23,6 +23,19 @@ from scorers import modelio
 from scorers.sim_shape import MODEL_NAME, payload
 from scorers.training import sim_shape as trainer
 
+#: Whether constructions the arm could not attach count as not working (see
+#: training_trials.usable).
+ATTACH_FAILURES = False
+#: Training scenes per action.
+SCENES_PER_ACTION = 20
+
+
+def labelled_trials(trials_dir: Path, records, *, track=None) -> trainer.TrialSet:
+    """The training set of recorded scenes, as the shipped model is trained on it."""
+    return training_trials.trial_set(
+        trials_dir, records, attach_failures=ATTACH_FAILURES, track=track
+    )
+
 
 def toolweb_scores(trials: trainer.TrialSet) -> trainer.HeldOutScores:
     """The shipped ToolWeb networks' shape terms for the same trials (ESF part only)."""
@@ -58,7 +71,7 @@ def train_sim_shape(
     seed: int,
     progress,
     *,
-    scenes: int = 10,
+    scenes: int = SCENES_PER_ACTION,
     workers: int = 2,
     validate: bool = True,
 ) -> dict[str, Any]:
@@ -66,7 +79,7 @@ def train_sim_shape(
     specs = training_trials.training_scenes(scenes)
     records = training_trials.generate(trials_dir, specs, workers=workers, track=progress)
     failed = [record["id"] for record in records if "error" in record]
-    trials = training_trials.trial_set(trials_dir, records, track=progress)
+    trials = labelled_trials(trials_dir, records, track=progress)
     model = trainer.fit(trials, seed=seed, progress=progress)
     card = {
         "kind": "sim-domain shape (substitute, part, handle per action)",
@@ -79,6 +92,7 @@ def train_sim_shape(
         },
         "seed": seed,
         "hyper": trainer.SIM_SHAPE_HYPER,
+        "attach_failures_count": ATTACH_FAILURES,
         "validation": validation(trials, seed, progress) if validate else None,
     }
     return modelio.save_model(MODEL_NAME, payload(model.network, model.scaler), card, out_dir)

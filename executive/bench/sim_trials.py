@@ -34,7 +34,8 @@ JOB_SLACK = 5.0
 @dataclass(frozen=True)
 class SceneSpec:
     """Which scene to run: ``make_scene(action, objects, seed)``, the ``set_index``-th of
-    its action in the bench, validated up to ``limit`` candidates (None: all)."""
+    its action in the bench, validated up to ``limit`` candidates (None: all), ranked
+    with the ``shape`` scorers (as ``executive run --shape-model``)."""
 
     action: str
     set_index: int
@@ -42,13 +43,14 @@ class SceneSpec:
     objects: int
     limit: int | None
     strategy: str = "direct"
+    shape: str = "sim"
 
     def key(self) -> str:
         """What identifies the scene in a checkpoint (a different setting is a new scene)."""
         limit = "all" if self.limit is None else str(self.limit)
         return (
             f"{self.action}/set{self.set_index}/seed{self.seed}/objects{self.objects}"
-            f"/limit{limit}/{self.strategy}"
+            f"/limit{limit}/{self.strategy}/{self.shape}"
         )
 
 

@@ -241,19 +241,28 @@ def generate(
 # --- from records to a training set --------------------------------------------------------
 
 
-def usable(trial: dict[str, Any]) -> bool:
-    """Whether a trial's outcome says something about shape.
+def usable(trial: dict[str, Any], *, attach_failures: bool = False) -> bool:
+    """Whether a trial's outcome says something about the objects it used.
 
-    A simulator error says nothing; neither does an attachment the arm could not make
-    (the attachment term's business, not the shapes'): the arm's message for it starts
-    "cannot attach". A pick that failed counts as not working: the robot could not use it.
+    A simulator error says nothing. An attachment the arm could not make (its message
+    says "cannot attach") counts only with ``attach_failures``: it is the attachment
+    term's business more than the shapes', though the objects' shapes caused it. A pick
+    that failed counts as not working: the robot could not use the object.
     """
     if trial["outcome"] == "error":
         return False
-    return not (trial["outcome"] == "build_failed" and "cannot attach" in trial["reason"])
+    attach_failed = trial["outcome"] == "build_failed" and "cannot attach" in trial["reason"]
+    return attach_failures or not attach_failed
 
 
-def trial_set(out_dir: Path, records: Sequence[dict[str, Any]], *, esf_seed: int = 0, track=None):
+def trial_set(
+    out_dir: Path,
+    records: Sequence[dict[str, Any]],
+    *,
+    esf_seed: int = 0,
+    attach_failures: bool = False,
+    track=None,
+):
     """A :class:`scorers.training.sim_shape.TrialSet` of the recorded scenes' trials."""
     from scorers.sim_shape import descriptor
     from scorers.training.sim_shape import TrialSet
@@ -269,7 +278,9 @@ def trial_set(out_dir: Path, records: Sequence[dict[str, Any]], *, esf_seed: int
             rows.append(name)
             descriptors.append(descriptor(points[name], esf_seed=esf_seed))
         action = record["scene"]["action"]
-        for trial in filter(usable, record["trials"]):
+        for trial in record["trials"]:
+            if not usable(trial, attach_failures=attach_failures):
+                continue
             worked = trial["outcome"] == "success"
             names = trial["objects"]
             if trial["kind"] == "substitute":

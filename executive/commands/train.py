@@ -29,7 +29,7 @@ EXAMPLES = [
     "executive train sim-shape --trials runs/sim-trials --workers 2",
 ]
 #: ``all`` is every model trained from the shared data; ``sim-shape`` learns from the
-#: simulator's own trials instead (it runs them first: about 15 minutes on 2 cores).
+#: simulator's own trials instead (it runs them first: about 35 minutes on 2 cores).
 TARGETS = ("material", "pierce", "shape", "sim-shape", "all")
 
 
@@ -55,8 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default: runs/sim-trials)",
     )  # fmt: skip
     parser.add_argument(
-        "--scenes", type=int, default=10, metavar="N",
-        help="sim-shape: training scenes per action (default 10)",
+        "--scenes", type=int, default=20, metavar="N",
+        help="sim-shape: training scenes per action (default 20)",
     )  # fmt: skip
     parser.add_argument(
         "--workers", type=int, default=2, metavar="N",

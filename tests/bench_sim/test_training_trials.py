@@ -39,7 +39,9 @@ def test_which_outcomes_teach_shape():
     assert tt.usable({"outcome": "success", "reason": ""})
     assert tt.usable({"outcome": "failed", "reason": "pancake turned 3 degrees"})
     assert tt.usable({"outcome": "build_failed", "reason": "build: could not grasp 'pen'"})
-    assert not tt.usable({"outcome": "build_failed", "reason": "build: cannot attach 'a' to 'b'"})
+    attach = {"outcome": "build_failed", "reason": "build: cannot attach 'a' to 'b'"}
+    assert not tt.usable(attach)
+    assert tt.usable(attach, attach_failures=True)
     assert not tt.usable({"outcome": "error", "reason": "simulator failed"})
 
 
