@@ -166,10 +166,15 @@ BlameRole = Literal["hold", "work"]
 
 @dataclass(frozen=True)
 class Blame:
-    """One object a failed attempt points at, and for what."""
+    """One object a failed attempt points at, and for what.
+
+    ``attachment``: for an action part ("work"), how it was joined when it failed; the
+    same part joined another way (pierced instead of grasped) is not suspected.
+    """
 
     role: BlameRole
     object: str
+    attachment: str | None = None
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,11 @@
 """Which candidate next: rank order, with candidates that lean on a blamed object postponed.
 
 A failed attempt tells more than "this candidate failed". When a construction was built,
-ran and did not work, its action part was most likely at fault (a coin's edge too thick
-to slide under the pancake fails the coin on tongs as surely as the coin on a stick, and
-the coin alone); when the hand could not pick the held object, every candidate held by
-it will fail the same way. A substitute that fails alone blames nothing: it may only be
+ran and did not work, its action part held that way was most likely at fault (a coin's
+edge too thick to slide under the pancake fails the coin in pliers' jaws as surely as
+the coin in tongs'); the same part joined another way (a foam block pierced by a
+screwdriver rather than squeezed in pliers) is a fresh idea. When the hand could not
+pick the held object, every candidate held by it will fail the same way. A substitute that fails alone blames nothing: it may only be
 too short, which is what a handle is for. After each failure the candidates still to try
 are re-ordered, stably: those that need a blamed object in the role it failed in go
 after all the others. Nothing is dropped, so a ranking is still tried to the end when
@@ -24,19 +25,22 @@ from executive import blackboard as bb
 class Suspects:
     """The objects failed attempts blamed, by role."""
 
-    working_ends: set[str] = field(default_factory=set)
+    working_ends: set[tuple[str, str | None]] = field(default_factory=set)
     unholdable: set[str] = field(default_factory=set)
 
     def blame(self, blame: bb.Blame | None) -> None:
         """Remember one failure's blame (None: it pointed at nothing in particular)."""
         if blame is None:
             return
-        target = self.working_ends if blame.role == "work" else self.unholdable
-        target.add(blame.object)
+        if blame.role == "work":
+            self.working_ends.add((blame.object, blame.attachment))
+        else:
+            self.unholdable.add(blame.object)
 
     def suspected(self, candidate: bb.RankingEntry) -> bool:
         """Whether ``candidate`` needs a blamed object in the role it was blamed for."""
-        return candidate.objects[0] in self.working_ends or candidate.objects[-1] in self.unholdable
+        working_end = (candidate.objects[0], candidate.attachment)
+        return working_end in self.working_ends or candidate.objects[-1] in self.unholdable
 
     def reorder(self, remaining: Iterable[bb.RankingEntry]) -> list[bb.RankingEntry]:
         """``remaining`` with the unsuspected first, each group in its original order."""

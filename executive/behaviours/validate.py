@@ -58,9 +58,11 @@ class Validate(DeviceSteps):
         candidate: bb.RankingEntry = self.board.get(bb.CANDIDATE)
         blame = None
         if not outcome.success and candidate.kind == "construction":
-            # Its action part failed even with a handle; a substitute that fails alone
-            # (too short, say) may still work with one, so it blames nothing.
-            blame = bb.Blame(role="work", object=candidate.objects[0])
+            # Its action part failed even with a handle, held this way; a substitute that
+            # fails alone (too short, say) may still work with one, so it blames nothing.
+            blame = bb.Blame(
+                role="work", object=candidate.objects[0], attachment=candidate.attachment
+            )
         self.board.set(
             bb.ATTEMPT_OUTCOME,
             bb.AttemptOutcome(outcome=verdict, reason=outcome.reason, blame=blame),

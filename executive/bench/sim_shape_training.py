@@ -86,7 +86,7 @@ def train_sim_shape(
         "data": {
             "trials": str(trials_dir / training_trials.TRIALS_FILE),
             "sha256": _sha256(trials_dir / training_trials.TRIALS_FILE),
-            "scenes": [spec.key for spec in specs],
+            "scenes": {record["id"]: training_trials.scene_digest(record) for record in records},
             "failed_scenes": failed,
             **trials.summary(),
         },

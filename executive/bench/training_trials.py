@@ -9,7 +9,8 @@ the simulator's physics label its own objects instead:
   :data:`FIRST_SEED` on, never the seeds the benchmarks use; every other scene holds a
   known-good substitute so both outcomes of a substitute occur);
 - it is observed exactly as ``executive run`` observes (render, segment, scan) and
-  ranked by the shipped ranker, for the attachment plans;
+  ranked with the ToolWeb shape networks (never with the model being trained), for the
+  attachment plans and the "top" constructions;
 - every feasible substitute is tried, then up to :data:`CONSTRUCTIONS` feasible
   constructions: the scene's known-good ones, the ranker's top ones, and a seeded
   random draw of the rest (so a construction's label does not depend only on what the
@@ -136,6 +137,17 @@ def run_training_scene(spec: TrainingScene, *, models: Any, out_dir: Path) -> di
     }
 
 
+def scene_digest(record: dict[str, Any]) -> str:
+    """A short fingerprint of a scene's trials: what was tried and what physics said."""
+    import hashlib
+
+    tried = [
+        [t["kind"], t["objects"], t["outcome"], t.get("value")] for t in record.get("trials", [])
+    ]
+    text = json.dumps({"id": record["id"], "trials": tried}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def _float32(points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {name: np.asarray(cloud, dtype=np.float32) for name, cloud in points.items()}
 
@@ -192,7 +204,7 @@ def _init_worker() -> None:
     from scorers.ranking import ScoringModels
 
     configure_torch(1)
-    _MODELS = ScoringModels.load()
+    _MODELS = ScoringModels.load(shape="toolweb")  # never the model being trained
 
 
 def _run_one(job: tuple[TrainingScene, Path]) -> dict[str, Any]:

@@ -170,6 +170,22 @@ def test_an_action_part_that_failed_is_tried_again_only_after_fresh_ideas() -> N
     assert _tried(in_order) == [1, 2, 3, 4] and in_order.success
 
 
+def test_an_action_part_that_failed_one_way_is_still_fresh_joined_another_way() -> None:
+    ranking = (
+        FakeCandidate(kind="construction", objects=("sponge", "spoon"), score=1.9,
+                      attachment="grasp"),
+        FakeCandidate(kind="construction", objects=("sponge", "foam_strip"), score=1.8,
+                      attachment="grasp"),
+        FakeCandidate(kind="construction", objects=("sponge", "stick"), score=1.7,
+                      attachment="pierce"),
+        FakeCandidate(kind="substitute", objects=("spoon",), score=1.6),
+    )  # fmt: skip
+    arm = MockArm(successful_tools=["sponge+stick"])
+    report = finish(make_run(devices=mock_devices(arm=arm), ranking=ranking))
+    # Grasped, the sponge failed: grasped again waits; pierced on the stick does not.
+    assert _tried(report) == [1, 3] and report.success
+
+
 def test_a_substitute_that_fails_alone_blames_nothing() -> None:
     ranking = (
         FakeCandidate(kind="substitute", objects=("sponge",), score=1.9),
