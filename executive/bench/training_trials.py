@@ -155,18 +155,6 @@ def _float32(points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 # --- reading what was recorded ----------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class LabelledTrial:
-    """One recorded trial with the points of the objects it used."""
-
-    scene: str
-    action: str
-    kind: str
-    objects: tuple[str, ...]
-    outcome: str
-    reason: str
-
-
 def read_records(out_dir: Path) -> list[dict[str, Any]]:
     """The scene records in ``out_dir/trials.jsonl`` (a partial last line is ignored)."""
     path = out_dir / TRIALS_FILE
