@@ -299,6 +299,7 @@ def execute(
     served_sim = not config.simulated and (args.scene is not None or args.objects is not None)
     shape = args.shape_model or config.shape_scorers(served_sim=served_sim)
     models = ScoringModels.load(shape=shape)
+    out.info(f"ranking with the {shape} shape scorers")
     shared = SharedResources()
     params: SegmentationParams | None = None
     capabilities: dict[str, Any] = {}
