@@ -64,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--no-validation", action="store_true",
-        help="skip the held-out validation of material/pierce (faster; cards get no metrics)",
+        help="skip the held-out validation of material, pierce and sim-shape (faster; cards get no metrics)",
     )  # fmt: skip
 
 
