@@ -19,6 +19,9 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 ACTIONS: tuple[str, ...] = ("hit", "scoop", "flip", "screw", "rake", "squeegee", "cut", "poke")
+#: The actions a tool can be constructed for (cut and poke only have substitutes); the
+#: simulator has a fixture for each.
+CONSTRUCTION_ACTIONS: tuple[str, ...] = ACTIONS[:6]
 MATERIALS: tuple[str, ...] = ("metal", "wood", "plastic", "paper", "foam")
 # Materials a piercing handle can go through (DESIGN.md: foam and paper).
 PIERCEABLE_MATERIALS: frozenset[str] = frozenset({"foam", "paper"})

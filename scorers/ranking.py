@@ -104,21 +104,28 @@ class ScoringModels:
             return CanonicalTool.from_cloud(record.points, action=action, head_mask=record.head)
 
         sim_path = _sim_model_path(shape)
-        models = cls(
-            material=MaterialModel.load(),
-            pierce=PierceModel.load(),
-            joint_shape=shape_module.JointShapeModel.load(),
-            part_shape=shape_module.PartShapeModel.load(),
-            canonical_tool=canonical,
-            features=lambda points: esf_module.esf(points, seed=esf_seed),
-        )
-        if shape != "toolweb":
+        if shape == "toolweb":
+            joint_shape = shape_module.JointShapeModel.load()
+            part_shape = shape_module.PartShapeModel.load()
+
+            def features(points: np.ndarray) -> np.ndarray:
+                return esf_module.esf(points, seed=esf_seed)
+        else:
             from scorers.sim_shape import SimShapeModel, descriptor
 
-            sim_model = SimShapeModel.load(sim_path)
-            models.joint_shape = models.part_shape = sim_model
-            models.features = lambda points: descriptor(points, esf_seed=esf_seed)
-        return models
+            joint_shape = part_shape = SimShapeModel.load(sim_path)
+
+            def features(points: np.ndarray) -> np.ndarray:
+                return descriptor(points, esf_seed=esf_seed)
+
+        return cls(
+            material=MaterialModel.load(),
+            pierce=PierceModel.load(),
+            joint_shape=joint_shape,
+            part_shape=part_shape,
+            canonical_tool=canonical,
+            features=features,
+        )
 
 
 def _sim_model_path(shape: str) -> Path | None:

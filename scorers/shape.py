@@ -29,6 +29,7 @@ from scipy.special import expit
 
 from scorers import modelio
 from scorers.actions import ACTIONS, check_action
+from scorers.arrays import finite_rows, numeric_rows
 from scorers.errors import InputError
 from scorers.nets import DualNetwork, MLPClassifier
 from scorers.parts import MIN_POINTS, principal_frame
@@ -54,23 +55,8 @@ def validate_esf(esf: np.ndarray, *, what: str = "ESF features") -> np.ndarray:
 
     A single (640,) vector is accepted and returned as (1, 640).
     """
-    try:
-        array = np.asarray(esf, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{what}: not a numeric array ({exc})") from None
-    if array.ndim == 1:
-        array = array[None, :]
-    if array.ndim != 2 or array.shape[1] != ESF_SIZE:
-        raise InputError(
-            f"{what}: expected {ESF_SIZE} ESF values per row, got shape {np.shape(esf)}"
-        )
-    bad = ~np.isfinite(array).all(axis=1)
-    if bad.any():
-        raise InputError(
-            f"{what}: row {int(np.flatnonzero(bad)[0])} has NaN or infinite values "
-            f"({int(bad.sum())} of {len(array)} rows)"
-        )
-    return array
+    rows = numeric_rows(esf, ESF_SIZE, what=what, expected=f"{ESF_SIZE} ESF values per row")
+    return finite_rows(rows, what=what)
 
 
 @dataclass(frozen=True)

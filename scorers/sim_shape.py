@@ -30,6 +30,8 @@ import torch
 from scipy.special import expit
 
 from scorers import modelio
+from scorers.actions import CONSTRUCTION_ACTIONS
+from scorers.arrays import finite_rows, numeric_rows
 from scorers.errors import InputError
 from scorers.graspability import with_footprint
 from scorers.nets import MLPClassifier
@@ -37,9 +39,9 @@ from scorers.shape import ESF_SIZE
 
 MODEL_NAME = "sim_shape"
 ROLES = ("substitute", "part", "handle")
-#: The actions the simulator has fixtures for (``sim/actions.py``); cut and poke have
-#: none, so there are no trials to learn them from.
-SIM_ACTIONS = ("hit", "scoop", "flip", "screw", "rake", "squeegee")
+#: The actions the simulator has fixtures for; cut and poke have none, so there are no
+#: trials to learn them from.
+SIM_ACTIONS = CONSTRUCTION_ACTIONS
 EXTENT_SIZE = 3
 DESCRIPTOR_SIZE = ESF_SIZE + EXTENT_SIZE
 #: The table's normal in the executive's (world) frame.
@@ -88,18 +90,10 @@ def descriptor(points: np.ndarray, *, esf_seed: int = 0) -> np.ndarray:
 
 def validate_descriptors(values: np.ndarray, *, what: str = "sim shape descriptors") -> np.ndarray:
     """``values`` as float64 (n, 643), or InputError naming the flaw."""
-    array = np.asarray(values, dtype=np.float64)
-    if array.ndim == 1:
-        array = array[None, :]
-    if array.ndim != 2 or array.shape[1] != DESCRIPTOR_SIZE:
-        raise InputError(
-            f"{what}: expected {DESCRIPTOR_SIZE} values per row (640 ESF + 3 extents), "
-            f"got shape {np.shape(values)}"
-        )
-    bad = ~np.isfinite(array).all(axis=1)
-    if bad.any():
-        raise InputError(f"{what}: row {int(np.flatnonzero(bad)[0])} has NaN or infinite values")
-    return array
+    expected = f"{DESCRIPTOR_SIZE} values per row (640 ESF + 3 extents)"
+    return finite_rows(
+        numeric_rows(values, DESCRIPTOR_SIZE, what=what, expected=expected), what=what
+    )
 
 
 @dataclass(frozen=True)

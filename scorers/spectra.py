@@ -24,6 +24,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.signal import savgol_filter
 
+from scorers.arrays import numeric_rows
 from scorers.errors import InputError
 from scorers.io.scio import N_WAVELENGTHS, WAVELENGTH_START_NM
 
@@ -34,17 +35,8 @@ def validate_spectra(spectra: np.ndarray, *, what: str = "spectra") -> np.ndarra
     A single (331,) spectrum is accepted and returned as (1, 331).  ``what`` names the
     input in messages (e.g. an object's name).
     """
-    try:
-        array = np.asarray(spectra, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{what}: not a numeric array ({exc})") from None
-    if array.ndim == 1:
-        array = array[None, :]
-    if array.ndim != 2 or array.shape[1] != N_WAVELENGTHS:
-        raise InputError(
-            f"{what}: expected spectra of {N_WAVELENGTHS} values (740-1070 nm), "
-            f"got an array of shape {np.shape(spectra)}"
-        )
+    expected = f"spectra of {N_WAVELENGTHS} values (740-1070 nm)"
+    array = numeric_rows(spectra, N_WAVELENGTHS, what=what, expected=expected)
     if array.shape[0] == 0:
         raise InputError(f"{what}: no spectra given")
     bad = np.argwhere(~np.isfinite(array))

@@ -44,9 +44,9 @@ from typing import Any
 
 import numpy as np
 
+from scorers.actions import CONSTRUCTION_ACTIONS as ACTIONS
 from scorers.errors import InputError
 
-ACTIONS = ("hit", "scoop", "flip", "screw", "rake", "squeegee")
 #: Sets per kind per action.
 DEFAULT_COUNTS = {"construction": 3, "substitution": 3, "arbitration": 2}
 SET_OBJECTS = 8

@@ -21,7 +21,7 @@ import multiprocessing
 import os
 import time
 import zlib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -110,17 +110,8 @@ def read_checkpoint(path: Path | None, header: dict[str, Any]) -> dict[str, dict
             f"{path}: a checkpoint of another run (differs in {', '.join(differences)}); "
             "delete it or give another --resume FILE"
         )
-    records = {}
-    for number, line in enumerate(lines[1:], 2):
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError:
-            # A run killed mid-write leaves a partial last line: that set is redone.
-            if number == len(lines):
-                break
-            raise InputError(f"{path}: line {number} is not valid JSON") from None
-        records[record["id"]] = record
-    return records
+    # A partial last line (a run killed mid-write) is left out: that set is redone.
+    return {record["id"]: record for record in parse_jsonl(lines[1:], path=path, first=2)}
 
 
 class Checkpoint:
@@ -134,7 +125,7 @@ class Checkpoint:
         path.parent.mkdir(parents=True, exist_ok=True)
         fresh = not path.exists() or path.stat().st_size == 0
         if not fresh:
-            _drop_partial_line(path)
+            drop_partial_line(path)
         self.handle = open(path, "a", encoding="utf-8")  # noqa: SIM115 - closed in close()
         if fresh:
             self.write(header)
@@ -150,10 +141,30 @@ class Checkpoint:
             self.handle = None
 
 
-def _drop_partial_line(path: Path) -> None:
+def drop_partial_line(path: Path) -> None:
+    """Cut a partial last line (a run killed mid-write) off a JSONL file."""
     raw = path.read_bytes()
     if raw and not raw.endswith(b"\n"):
         path.write_bytes(raw[: raw.rfind(b"\n") + 1])
+
+
+def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """Every line of a JSONL file (see :func:`parse_jsonl`)."""
+    return parse_jsonl(path.read_text(encoding="utf-8").splitlines(), path=path)
+
+
+def parse_jsonl(lines: Sequence[str], *, path: Path, first: int = 1) -> list[dict[str, Any]]:
+    """``lines`` (line ``first`` onwards of ``path``) parsed; a partial last line (a run
+    killed mid-write) is left out, any other bad line is an InputError naming it."""
+    records = []
+    for number, line in enumerate(lines, first):
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            if number == first + len(lines) - 1:
+                break
+            raise InputError(f"{path}: line {number} is not valid JSON") from None
+    return records
 
 
 # --- running the sets ----------------------------------------------------------------
@@ -214,20 +225,40 @@ def _records(
     workers: int,
     material_table: Mapping[bytes, Mapping[str, float]] | None,
 ) -> Iterator[dict[str, Any]]:
-    if not pending:
+    return in_workers(
+        _evaluate,
+        pending,
+        workers=workers,
+        initializer=_init_worker,
+        initargs=(dataset, options, material_table),
+    )
+
+
+def in_workers(
+    function: Callable[[Any], Any],
+    items: Sequence[Any],
+    *,
+    workers: int,
+    initializer: Callable[..., None],
+    initargs: tuple = (),
+) -> Iterator[Any]:
+    """``function(item)`` for every item, as each finishes.
+
+    One worker (or one item): in this process, after ``initializer(*initargs)``. More: a
+    pool of "spawn" worker processes (torch and ``fork`` can deadlock), each initialised
+    the same way.
+    """
+    if not items:
         return
-    workers = max(1, min(workers, len(pending)))
+    workers = max(1, min(workers, len(items)))
     if workers == 1:
-        state = WorkerState(dataset, load_models(options.esf_seed, material_table), options)
-        module = bench_module(options.bench)
-        for bench_set in pending:
-            yield module.evaluate(state, bench_set)
+        initializer(*initargs)
+        for item in items:
+            yield function(item)
         return
     context = multiprocessing.get_context("spawn")
-    with context.Pool(
-        workers, initializer=_init_worker, initargs=(dataset, options, material_table)
-    ) as pool:
-        yield from pool.imap_unordered(_evaluate, pending)
+    with context.Pool(workers, initializer=initializer, initargs=initargs) as pool:
+        yield from pool.imap_unordered(function, items)
 
 
 def checkpoint_path(resume: Path | None, json_path: Path | None) -> tuple[Path | None, bool]:

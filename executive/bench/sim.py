@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import multiprocessing
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
@@ -36,6 +35,7 @@ from executive.bench import parallel
 from executive.bench.report import TableData
 from executive.bench.sim_trials import SceneResult, SceneSpec
 from executive.output import Output
+from scorers.actions import CONSTRUCTION_ACTIONS as ACTIONS
 from scorers.errors import ConfigError
 
 NAME = "sim"
@@ -45,7 +45,6 @@ EXAMPLES = [
     "executive bench sim --action hit --sets 2 --objects 8 --limit 10 --json hit.json",
     "executive bench sim --sets 5 --workers 2 --resume runs/bench-sim.jsonl --plot sim.png",
 ]
-ACTIONS = ("hit", "scoop", "flip", "screw", "rake", "squeegee")
 STRATEGIES = ("direct", "rule", "substitution")
 #: Default rank limit: about the feasible ranking's size for 10 objects (measured 13-42),
 #: and 6 actions x 5 scenes took 17 min with 2 workers on the 2-core machine while other
@@ -326,17 +325,7 @@ def _run_one(spec: SceneSpec) -> dict[str, Any]:
 
 
 def _records(pending: Sequence[SceneSpec], workers: int) -> Iterator[dict[str, Any]]:
-    if not pending:
-        return
-    workers = max(1, min(workers, len(pending)))
-    if workers == 1:
-        _init_worker()
-        for spec in pending:
-            yield _run_one(spec)
-        return
-    context = multiprocessing.get_context("spawn")
-    with context.Pool(workers, initializer=_init_worker) as pool:
-        yield from pool.imap_unordered(_run_one, pending)
+    return parallel.in_workers(_run_one, pending, workers=workers, initializer=_init_worker)
 
 
 def run_scenes(

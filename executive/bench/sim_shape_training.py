@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,7 @@ import numpy as np
 from executive.bench import training_trials
 from scorers import modelio
 from scorers.sim_shape import MODEL_NAME, payload
+from scorers.training import sha256_file
 from scorers.training import sim_shape as trainer
 
 #: Whether constructions the arm could not attach count as not working (see
@@ -37,7 +37,7 @@ def labelled_trials(trials_dir: Path, records, *, track=None) -> trainer.TrialSe
     )
 
 
-def toolweb_scores(trials: trainer.TrialSet) -> trainer.HeldOutScores:
+def toolweb_scores(trials: trainer.TrialSet) -> trainer.TrialScores:
     """The shipped ToolWeb networks' shape terms for the same trials (ESF part only)."""
     from scorers.shape import ESF_SIZE, JointShapeModel, PartShapeModel
 
@@ -49,7 +49,7 @@ def toolweb_scores(trials: trainer.TrialSet) -> trainer.HeldOutScores:
     phi = {a: joint.phi_shape(esf, a) for a in actions}
     p_part = {a: parts.p_part(esf, a) for a in actions}
     p_handle = parts.p_handle(esf)
-    return trainer.HeldOutScores(
+    return trainer.TrialScores(
         np.array([phi[a][r] for r, a, _ in trials.substitutes]),
         np.array([p_part[a][p] * p_handle[h] for p, h, a, _ in trials.constructions]),
     )
@@ -85,7 +85,7 @@ def train_sim_shape(
         "kind": "sim-domain shape (substitute, part, handle per action)",
         "data": {
             "trials": str(trials_dir / training_trials.TRIALS_FILE),
-            "sha256": _sha256(trials_dir / training_trials.TRIALS_FILE),
+            "sha256": sha256_file(trials_dir / training_trials.TRIALS_FILE),
             "scenes": {record["id"]: training_trials.scene_digest(record) for record in records},
             "failed_scenes": failed,
             **trials.summary(),
@@ -96,7 +96,3 @@ def train_sim_shape(
         "validation": validation(trials, seed, progress) if validate else None,
     }
     return modelio.save_model(MODEL_NAME, payload(model.network, model.scaler), card, out_dir)
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()

@@ -23,16 +23,18 @@ A rerun with the same folder skips the scenes already recorded.
 
 from __future__ import annotations
 
+import hashlib
 import json
-import multiprocessing
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from executive.bench.parallel import drop_partial_line, in_workers, read_jsonl
+from scorers.actions import CONSTRUCTION_ACTIONS as ACTIONS
 from scorers.errors import ConfigError, InputError
 
 #: The first training seed: far from the seeds benchmarks and demos use (0-99).
@@ -42,7 +44,6 @@ CONSTRUCTIONS = 8
 #: Of those, how many come from the top of the ranking.
 TOP_CONSTRUCTIONS = 3
 TRIALS_FILE = "trials.jsonl"
-ACTIONS = ("hit", "scoop", "flip", "screw", "rake", "squeegee")
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,7 @@ def choose_constructions(
     if rest and room:
         picks = rng.choice(len(rest), size=min(room, len(rest)), replace=False)
         chosen.extend(rest[i] for i in sorted(picks))
-    return chosen[:CONSTRUCTIONS] if len(chosen) > CONSTRUCTIONS else chosen
+    return chosen[:CONSTRUCTIONS]
 
 
 def run_training_scene(spec: TrainingScene, *, models: Any, out_dir: Path) -> dict[str, Any]:
@@ -139,8 +140,6 @@ def run_training_scene(spec: TrainingScene, *, models: Any, out_dir: Path) -> di
 
 def scene_digest(record: dict[str, Any]) -> str:
     """A short fingerprint of a scene's trials: what was tried and what physics said."""
-    import hashlib
-
     tried = [
         [t["kind"], t["objects"], t["outcome"], t.get("value")] for t in record.get("trials", [])
     ]
@@ -158,18 +157,7 @@ def _float32(points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 def read_records(out_dir: Path) -> list[dict[str, Any]]:
     """The scene records in ``out_dir/trials.jsonl`` (a partial last line is ignored)."""
     path = out_dir / TRIALS_FILE
-    if not path.exists():
-        return []
-    records = []
-    lines = path.read_text(encoding="utf-8").splitlines()
-    for number, line in enumerate(lines, 1):
-        try:
-            records.append(json.loads(line))
-        except json.JSONDecodeError:
-            if number == len(lines):
-                break  # a run killed mid-write: that scene is redone
-            raise InputError(f"{path}: line {number} is not valid JSON") from None
-    return records
+    return read_jsonl(path) if path.exists() else []
 
 
 def scene_points(out_dir: Path, record: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -205,17 +193,6 @@ def _run_one(job: tuple[TrainingScene, Path]) -> dict[str, Any]:
         return {"id": spec.key, "scene": asdict(spec), "error": str(error), "trials": []}
 
 
-def _records(jobs: Sequence[tuple[TrainingScene, Path]], workers: int) -> Iterator[dict]:
-    if workers <= 1 or len(jobs) <= 1:
-        _init_worker()
-        for job in jobs:
-            yield _run_one(job)
-        return
-    context = multiprocessing.get_context("spawn")
-    with context.Pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
-        yield from pool.imap_unordered(_run_one, jobs)
-
-
 def generate(
     out_dir: Path, scenes: Sequence[TrainingScene], *, workers: int = 1, track=None
 ) -> list[dict[str, Any]]:
@@ -224,10 +201,9 @@ def generate(
     done = {record["id"] for record in read_records(out_dir)}
     pending = [(spec, out_dir) for spec in scenes if spec.key not in done]
     path = out_dir / TRIALS_FILE
-    raw = path.read_bytes() if path.exists() else b""
-    if raw and not raw.endswith(b"\n"):
-        path.write_bytes(raw[: raw.rfind(b"\n") + 1])
-    records = _records(pending, workers)
+    if path.exists():
+        drop_partial_line(path)
+    records = in_workers(_run_one, pending, workers=workers, initializer=_init_worker)
     if track is not None:
         records = track(records, total=len(pending), label="training scenes")
     with open(path, "a", encoding="utf-8") as handle:

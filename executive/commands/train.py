@@ -9,12 +9,10 @@ and single-threaded per network, so the same seed and data give the same weights
 from __future__ import annotations
 
 import argparse
-import importlib
 import time
 from pathlib import Path
 
 from executive.output import Output
-from scorers.errors import ConfigError
 from scorers.io.datadir import require_data
 from scorers.modelio import MODELS_DIR, clear_cache
 from scorers.nets import configure_torch
@@ -85,15 +83,8 @@ def _train_pierce(data: Path, out_dir: Path, seed: int, progress, args) -> dict:
 
 
 def _train_shape(data: Path, out_dir: Path, seed: int, progress, args) -> dict:
-    try:
-        module = importlib.import_module("scorers.training.shape")
-    except ModuleNotFoundError as exc:
-        if exc.name != "scorers.training.shape":
-            raise
-        raise ConfigError("shape training is not available yet (scorers.training.shape)") from None
-    train_shape = getattr(module, "train_shape", None)
-    if train_shape is None:
-        raise ConfigError("shape training is not available yet (no train_shape)")
+    from scorers.training.shape import train_shape
+
     return train_shape(data, out_dir, seed, progress)
 
 

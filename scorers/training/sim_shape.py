@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from scipy.special import expit
 
 from scorers.errors import InputError
 from scorers.nets import MLPClassifier, ProgressFn, seed_everything
@@ -33,6 +34,7 @@ from scorers.sim_shape import (
     output_index,
     validate_descriptors,
 )
+from scorers.training.shape import auc as shape_auc
 
 SIM_SHAPE_HYPER = {
     "esf_components": 8,
@@ -169,17 +171,16 @@ def object_folds(names: Sequence[str], folds: int, seed: int) -> list[set[str]]:
 
 
 @dataclass
-class HeldOutScores:
-    """Each trial's score from a model that never saw its objects (NaN: not scored)."""
+class TrialScores:
+    """A success probability per substitute and per construction trial (NaN: not scored)."""
 
     substitute: np.ndarray
     construction: np.ndarray
 
 
-def predict(model: SimShapeModel, trials: TrialSet) -> HeldOutScores:
+def predict(model: SimShapeModel, trials: TrialSet) -> TrialScores:
     """The model's success probability for every trial of ``trials``."""
-    logits = model.logits(trials.descriptors)
-    prob = 1.0 / (1.0 + np.exp(-logits))
+    prob = expit(model.logits(trials.descriptors))
     subs = np.array([prob[r, output_index("substitute", a)] for r, a, _ in trials.substitutes])
     cons = np.array(
         [
@@ -187,7 +188,7 @@ def predict(model: SimShapeModel, trials: TrialSet) -> HeldOutScores:
             for p, h, a, _ in trials.constructions
         ]
     )
-    return HeldOutScores(subs, cons)
+    return TrialScores(subs, cons)
 
 
 def cross_validate(
@@ -197,10 +198,10 @@ def cross_validate(
     folds: int = VALIDATION_FOLDS,
     hyper: dict | None = None,
     progress: ProgressFn | None = None,
-) -> HeldOutScores:
+) -> TrialScores:
     """Object-held-out scores of every trial (trials whose objects span folds are scored
     by the model of the fold of their first held-out object)."""
-    held = HeldOutScores(
+    held = TrialScores(
         np.full(len(trials.substitutes), np.nan), np.full(len(trials.constructions), np.nan)
     )
     groups = object_folds(trials.rows, folds, seed)
@@ -222,16 +223,11 @@ def cross_validate(
 
 def auc(scores: np.ndarray, labels: np.ndarray) -> float | None:
     """Area under the ROC curve (ties count half); None without both classes."""
-    scores, labels = np.asarray(scores, dtype=np.float64), np.asarray(labels, dtype=bool)
-    positives, negatives = scores[labels], scores[~labels]
-    if len(positives) == 0 or len(negatives) == 0:
-        return None
-    greater = (positives[:, None] > negatives[None, :]).sum()
-    ties = (positives[:, None] == negatives[None, :]).sum()
-    return float((greater + 0.5 * ties) / (len(positives) * len(negatives)))
+    value = shape_auc(np.asarray(scores, dtype=np.float64), labels)
+    return value if np.isfinite(value) else None
 
 
-def auc_by_action(trials: TrialSet, scores: HeldOutScores) -> dict[str, dict[str, float | None]]:
+def auc_by_action(trials: TrialSet, scores: TrialScores) -> dict[str, dict[str, float | None]]:
     """AUC of substitute and construction scores, per action and over all."""
     sub_actions = np.array([a for _, a, _ in trials.substitutes])
     sub_y = np.array([y for _, _, y in trials.substitutes], dtype=bool)
