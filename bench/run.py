@@ -150,7 +150,10 @@ def main() -> None:
         help="per scene, a sim shape model trained without any trial of its objects",
     )  # fmt: skip
     args = parser.parse_args()
-    held_out = HeldOutModels(args.held_out, args.objects) if args.held_out else None
+    try:
+        held_out = HeldOutModels(args.held_out, args.objects) if args.held_out else None
+    except MacgyverError as error:
+        parser.error(f"--held-out: {error}")
     actions = [name.strip() for name in args.actions.split(",") if name.strip()]
     unknown = sorted(set(actions) - set(run_command.RUN_ACTIONS))
     if unknown:
