@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cache
 from pathlib import Path
 
@@ -79,6 +79,7 @@ class SceneRules:
     constructions: tuple[Construction, ...]
     substitutes: dict[str, tuple[str, ...]]
     demos: dict[str, dict]
+    corridors: dict[str, float] = field(default_factory=dict)  # action -> half width (m)
 
 
 @dataclass(frozen=True)
@@ -146,6 +147,19 @@ def _zone(value: object, where: str) -> tuple[float, float, float, float]:
     return (x0, x1, y0, y1)
 
 
+def _corridors(table: object, where: str) -> dict[str, float]:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where} must be a table of action = half width (m)")
+    corridors = {}
+    for action, value in table.items():
+        if action not in ACTIONS:
+            raise ConfigError(f"{where}.{action}: unknown action (one of {', '.join(ACTIONS)})")
+        if not isinstance(value, int | float) or not 0 < float(value) < 0.3:
+            raise ConfigError(f"{where}.{action} must be a half width in metres, got {value!r}")
+        corridors[action] = float(value)
+    return corridors
+
+
 def load_scene_rules(path: Path | None = None) -> SceneRules:
     """Read and check ``sim/scenes.toml`` (layout, fixture zones, rules, demos)."""
     path = path or SCENES_TOML
@@ -170,7 +184,10 @@ def load_scene_rules(path: Path | None = None) -> SceneRules:
         for c in data.get("construction", [])
     )
     substitutes = {a: tuple(names) for a, names in data.get("substitute", {}).items()}
-    rules = SceneRules(layout, zones, constructions, substitutes, dict(data.get("demo", {})))
+    corridors = _corridors(data.get("approach_corridor", {}), f"{path}: approach_corridor")
+    rules = SceneRules(
+        layout, zones, constructions, substitutes, dict(data.get("demo", {})), corridors
+    )
     problems = check_rules(rules, default_catalogue())
     if problems:
         raise ConfigError(f"{path}: " + "; ".join(problems))
@@ -284,6 +301,19 @@ class Footprints:
             np.array([[0.0, 1.0]]),
         )
 
+    @staticmethod
+    def strip(start: np.ndarray, end: np.ndarray, half_width: float) -> Footprints:
+        """The rectangle of half width ``half_width`` around the segment ``start``-``end``."""
+        along = np.asarray(end, float) - np.asarray(start, float)
+        length = float(np.linalg.norm(along))
+        ux = along / length
+        return Footprints(
+            ((np.asarray(start, float) + np.asarray(end, float)) / 2)[None, :],
+            np.array([[length / 2, half_width]]),
+            ux[None, :],
+            np.array([[-ux[1], ux[0]]]),
+        )
+
     def take(self, index: int) -> Footprints:
         keep = slice(index, index + 1)
         return Footprints(self.centres[keep], self.half[keep], self.ux[keep], self.uy[keep])
@@ -323,9 +353,22 @@ class Footprints:
         return np.linalg.norm(np.maximum(np.abs(local) - self.half, 0.0), axis=1)
 
 
-def footprints_allowed(prints: Footprints, layout: Layout, zone: Sequence[float]) -> np.ndarray:
+def approach_corridor(zone: Sequence[float], half_width: float) -> Footprints:
+    """The strip from the fixture zone's centre straight back to the Panda's base axis."""
+    x0, x1, y0, y1 = zone
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    return Footprints.strip(np.zeros(2), centre, half_width)
+
+
+def footprints_allowed(
+    prints: Footprints,
+    layout: Layout,
+    zone: Sequence[float],
+    corridor: Footprints | None = None,
+) -> np.ndarray:
     """Which footprints are within reach (centre within ``reach_max``, every part between
-    ``reach_min`` and ``reach_outer``), on the table (with margin) and clear of the zone."""
+    ``reach_min`` and ``reach_outer``), on the table (with margin), clear of the zone and of
+    the approach corridor when there is one."""
     corners = prints.corners()
     x0, x1, y0, y1 = TABLE_EXTENT
     m = layout.table_margin
@@ -341,6 +384,8 @@ def footprints_allowed(prints: Footprints, layout: Layout, zone: Sequence[float]
         & (prints.distance_to_origin() >= layout.reach_min)
     )
     clear = ~prints.overlaps(Footprints.box(zone), layout.clearance)[:, 0]
+    if corridor is not None:
+        clear &= ~prints.overlaps(corridor, layout.clearance)[:, 0]
     return on_table & reach & clear
 
 
@@ -364,6 +409,9 @@ def _layout(
     names: list[str], action: str, rng: np.random.Generator, rules: SceneRules
 ) -> tuple[Placement, ...]:
     layout, zone = rules.layout, rules.fixture_zones[action]
+    corridor = (
+        approach_corridor(zone, rules.corridors[action]) if action in rules.corridors else None
+    )
     geometries = {name: build_geometry(default_catalogue()[name]) for name in names}
     # Big footprints first: they are the hard ones to fit.
     order = sorted(names, key=lambda n: -float(np.prod(geometries[n].dimensions[:2])))
@@ -372,7 +420,7 @@ def _layout(
         placed: Footprints | None = None
         for name in order:
             x, y, yaw, prints = _candidates(geometries[name], layout, rng)
-            valid = footprints_allowed(prints, layout, zone)
+            valid = footprints_allowed(prints, layout, zone, corridor)
             if placed is not None:
                 valid &= ~prints.overlaps(placed, layout.clearance).any(axis=1)
             if not valid.any():

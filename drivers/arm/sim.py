@@ -83,7 +83,13 @@ REACH = (0.34, 0.62)
 #: Free corridor (m) wanted either side of the handle's approach to the part.
 APPROACH_CLEARANCE = 0.04
 #: Grasp points tried before a pick counts as out of reach.
-GRIP_TRIES = 3
+GRIP_TRIES = 5
+#: The open hand around a grasp point, in the grip's frame (closing direction, across it,
+#: up from the grasp point), as (half length along closing, half width across, lowest point):
+#: the fingers (open 80 mm, 12 mm pads reaching 5 mm below the grasp point) and the palm
+#: (about 210 x 70 mm, from 40 mm above the grasp point). A neighbour inside either is hit on
+#: the way down and shoved, so grasps clear of neighbours go first.
+OPEN_HAND = ((0.055, 0.015, -0.005), (0.105, 0.035, 0.04))
 #: Actions whose head lies across the handle (a T) rather than continuing it.
 CROSSWISE_ACTIONS = frozenset({"hit", "rake", "squeegee"})
 #: Actions whose (hollow) head is joined just under its rim rather than at mid-height.
@@ -107,6 +113,21 @@ WORKING_END = {
     "screwdriver": "tip",
     "pliers": "jaw",
 }
+
+
+def _hand_hits(points: np.ndarray, grip: np.ndarray, closing: np.ndarray) -> bool:
+    """Whether the open hand coming down on ``grip`` (fingers closing along the horizontal
+    ``closing``) meets any of ``points`` (world)."""
+    if len(points) == 0:
+        return False
+    along = _horizontal(closing)
+    across = np.array([-along[1], along[0], 0.0])
+    offsets = points - grip
+    u, v, h = np.abs(offsets @ along), np.abs(offsets @ across), offsets[:, 2]
+    return any(
+        bool(np.any((u <= half_length) & (v <= half_width) & (h >= lowest)))
+        for half_length, half_width, lowest in OPEN_HAND
+    )
 
 
 def _unit(vector: np.ndarray) -> np.ndarray:
@@ -320,7 +341,8 @@ class SimArm(SimDevice):
         end = self._working_end_local(obj)
         _, quat = obj.pose()
         base = self._session.world.panda_base
-        grips: list[tuple[int, bool, int, np.ndarray, float]] = []
+        neighbours = self._neighbour_points(obj)
+        grips: list[tuple[bool, int, bool, int, np.ndarray, float]] = []
         for preference, (along, across) in enumerate(((0, 1), (1, 0))):
             low, high = local[:, along].min(), local[:, along].max()
             length = high - low
@@ -344,15 +366,25 @@ class SimArm(SimDevice):
                 grip = obj.to_world(point[None, :])[0]
                 reach = float(np.hypot(*(grip[:2] - base[:2])))
                 far = not REACH[0] <= reach <= REACH[1]
-                grips.append((preference, far, order, grip, yaw))
+                blocked = _hand_hits(neighbours, grip, direction)
+                grips.append((blocked, preference, far, order, grip, yaw))
         if not grips:
             raise GraspFailed(
                 target=obj.name,
                 detail=f"no part of it is narrower than the {MAX_GRIP_WIDTH * 1000:.0f} mm the "
                 "fingers close on",
             )
-        grips.sort(key=lambda item: (item[1], item[0], item[2]))
+        grips.sort(key=lambda item: (item[2], item[0], item[1], item[3]))
         return [(grip, yaw) for *_, grip, yaw in grips]
+
+    def _neighbour_points(self, obj: Any) -> np.ndarray:
+        """Surface samples (world, 3-D) of every object but ``obj``."""
+        clouds = [
+            other.points_world(256, seed=5)
+            for name, other in self._session.world.objects.items()
+            if name != obj.name
+        ]
+        return np.vstack(clouds) if clouds else np.empty((0, 3))
 
     @staticmethod
     def _grip_height(bottom: float, top: float) -> float:

@@ -9,7 +9,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from scorers.errors import InputError
+from scorers.errors import ConfigError, InputError
 from sim.catalogue import default_catalogue
 from sim.scenes import (
     ACTIONS,
@@ -25,6 +25,12 @@ from sim.scenes import (
 from sim.world import TABLE_EXTENT, World
 
 RULES = scene_rules()
+
+
+def _distance_to_segment(points: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Distance of each (x, y) from the segment between the Panda's base axis and ``end``."""
+    along = np.clip(points @ end / (end @ end), 0.0, 1.0)
+    return np.linalg.norm(points - along[:, None] * end, axis=1)
 
 
 def _check_built(scene: Scene) -> None:
@@ -54,6 +60,11 @@ def _check_built(scene: Scene) -> None:
                 & (points[:, 1] < y1)
             )
             assert not inside.any(), f"{obj.name} is in the {scene.action} fixture zone"
+            if scene.action in RULES.corridors:
+                gap = _distance_to_segment(points, np.array([(x0 + x1) / 2, (y0 + y1) / 2]))
+                assert gap.min() >= RULES.corridors[scene.action], (
+                    f"{obj.name} stands in the {scene.action} approach corridor"
+                )
             assert obj.pose()[0][2] == pytest.approx(world.table_height, abs=0.01), obj.name
 
 
@@ -83,7 +94,7 @@ def test_generated_scene_is_sound(action):
 def test_layouts_never_overlap_over_many_seeds():
     """Footprint geometry checked without pybullet over many seeds (fast)."""
     from sim.bodies import build_geometry
-    from sim.scenes import Footprints, footprints_allowed
+    from sim.scenes import Footprints, approach_corridor, footprints_allowed
 
     for action in ACTIONS:
         for seed in range(6):
@@ -98,8 +109,13 @@ def test_layouts_never_overlap_over_many_seeds():
                 )
                 for pl in scene.placements
             ]
+            corridor = (
+                approach_corridor(scene.fixture_zone, RULES.corridors[action])
+                if action in RULES.corridors
+                else None
+            )
             for fp in prints:
-                assert footprints_allowed(fp, RULES.layout, scene.fixture_zone)[0]
+                assert footprints_allowed(fp, RULES.layout, scene.fixture_zone, corridor)[0]
             for a, b in itertools.combinations(prints, 2):
                 assert not a.overlaps(b, RULES.layout.clearance)[0, 0]
 
@@ -155,6 +171,30 @@ def test_rules_agree_with_the_catalogue():
     for action in ACTIONS:
         assert any(c.action == action for c in RULES.constructions)
         assert scene_rules().fixture_zones[action]
+
+
+def test_corridors_keep_the_sliding_actions_path_free():
+    """The actions that slide or drag a tool along the table keep its line to the Panda free;
+    a corridor naming an unknown action or no width is refused with the file named."""
+    assert {"flip", "scoop", "rake", "squeegee"} <= set(RULES.corridors)
+    for action in RULES.corridors:
+        _check_built(make_scene(action, 10, 8))
+
+
+def test_bad_corridors_are_refused(tmp_path):
+    from sim.scenes import SCENES_TOML, load_scene_rules
+
+    text = SCENES_TOML.read_text()
+    for bad, message in (
+        ("juggle = 0.06", "approach_corridor.juggle: unknown action"),
+        ('flip = "wide"', "approach_corridor.flip must be a half width"),
+        ("flip = 0.0", "approach_corridor.flip must be a half width"),
+    ):
+        path = tmp_path / "scenes.toml"
+        path.write_text(text.replace("flip = 0.06", bad, 1))
+        with pytest.raises(ConfigError, match=message) as caught:
+            load_scene_rules(path)
+        assert str(path) in str(caught.value)
 
 
 def test_bad_requests_are_refused():
