@@ -308,3 +308,42 @@ def test_sim_segmentation_finds_every_demo_object_and_names_it(fresh: Devices) -
         truth = world.objects[observation.name]
         distance = np.array([truth.distance_to(point)[0] for point in observation.points[::25]])
         assert np.median(np.abs(distance)) < 0.003
+
+
+def test_the_open_hand_test_sees_neighbours_above_the_fingertips_only() -> None:
+    from drivers.arm.sim import _hand_hits
+
+    grip = np.array([0.4, 0.0, 0.63])
+    closing = np.array([0.0, 1.0, 0.0])
+    beside_a_finger = np.array([[0.4, 0.05, 0.64]])
+    under_the_palm = np.array([[0.4, -0.09, 0.68]])
+    low_beside_the_palm = np.array([[0.4, -0.09, 0.635]])  # below the palm, past the fingers
+    across_the_hand = np.array([[0.45, 0.0, 0.70]])
+    assert _hand_hits(beside_a_finger, grip, closing)
+    assert _hand_hits(under_the_palm, grip, closing)
+    assert not _hand_hits(low_beside_the_palm, grip, closing)
+    assert not _hand_hits(across_the_hand, grip, closing)
+    assert not _hand_hits(np.empty((0, 3)), grip, closing)
+
+
+@pytest.mark.slow
+def test_a_pick_among_close_neighbours_takes_a_grip_the_hand_fits() -> None:
+    """screw seed 0: coin_large's first grip by preference puts a finger on a neighbour (the
+    fingers then closed to 0.2 mm on nothing); the pick takes a clear grip and holds it."""
+    built = create_devices(
+        {"arm": {"backend": "sim", "action": "screw", "objects": 10, "seed": 0}},
+        default_backend="sim",
+    )
+    built.connect()
+    try:
+        world = _session(built).world
+        others = {n: o.pose()[0] for n, o in world.objects.items() if n != "coin_large"}
+        wait(built.arm.pick(target=ObjectRef("coin_large")), timeout=60)
+        assert built.arm.state().holding == ("coin_large",)
+        moved = {
+            n: float(np.linalg.norm(world.objects[n].pose()[0] - at)) for n, at in others.items()
+        }
+        print("neighbours moved (m):", {n: round(d, 4) for n, d in moved.items() if d > 1e-4})
+        assert max(moved.values()) < 0.005
+    finally:
+        built.close()
