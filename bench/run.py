@@ -2,7 +2,7 @@
 
 Run: ``python bench/run.py [--actions hit,scoop] [--scenes 10] [--objects 10]
 [--max-attempts K] [--strategy direct] [--in-rank-order] [--shape-model toolweb|sim|PATH]
-[--held-out TRIALS_DIR]``. Each run is ``executive run --action A
+[--held-out TRIALS_DIR] [--seeds 3,7] [--details]``. Each run is ``executive run --action A
 --objects N --seed S`` (seeds 0..scenes-1): a fresh simulated world with N random
 objects (no ready-made substitute among them, so the tool must be built), the real
 ranker, the whole tree. Per action it prints the success rate, the mean attempts of
@@ -138,6 +138,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--actions", default=",".join(run_command.RUN_ACTIONS))
     parser.add_argument("--scenes", type=int, default=10, help="seeded scenes per action")
+    parser.add_argument(
+        "--seeds", default=None, help="comma-separated seeds instead of 0..scenes-1 (reruns)"
+    )
+    parser.add_argument(
+        "--details", action="store_true", help="list every run's attempts, not only failed ones"
+    )
     parser.add_argument("--objects", type=int, default=10, help="objects per scene")
     parser.add_argument("--max-attempts", type=int, default=None)
     parser.add_argument("--strategy", default="direct", choices=run_command.STRATEGIES)
@@ -158,10 +164,14 @@ def main() -> None:
     unknown = sorted(set(actions) - set(run_command.RUN_ACTIONS))
     if unknown:
         parser.error(f"unknown action(s) {', '.join(unknown)}")
+    try:
+        seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else range(args.scenes)
+    except ValueError:
+        parser.error(f"--seeds must be comma-separated integers, got {args.seeds!r}")
     summaries = []
     for action in actions:
         results = []
-        for seed in range(args.scenes):
+        for seed in seeds:
             shape_model = held_out.model_for(action, seed) if held_out else args.shape_model
             result = one_run(
                 action,
@@ -179,7 +189,7 @@ def main() -> None:
                 f"in {result.seconds:5.1f} s  {result.reason}",
                 flush=True,
             )
-            if not result.success:
+            if args.details or not result.success:
                 for line in result.details:
                     print(f"    {line}", flush=True)
         summaries.append(summarise(action, results))
