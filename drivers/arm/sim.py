@@ -130,6 +130,14 @@ def _hand_hits(points: np.ndarray, grip: np.ndarray, closing: np.ndarray) -> boo
     )
 
 
+def _overlap_height(points: np.ndarray, obstacles: np.ndarray, *, radius: float = 0.01) -> float:
+    """How far ``points`` must rise (m) to pass over every obstacle point within ``radius``
+    of them horizontally (2 mm over the top)."""
+    gaps = np.linalg.norm(points[:, None, :2] - obstacles[None, :, :2], axis=2)
+    tops = np.where(gaps < radius, obstacles[None, :, 2], -np.inf).max(axis=1)
+    return max(0.0, float((tops + 0.002 - points[:, 2]).max()))
+
+
 def _unit(vector: np.ndarray) -> np.ndarray:
     return vector / np.linalg.norm(vector)
 
@@ -377,12 +385,13 @@ class SimArm(SimDevice):
         grips.sort(key=lambda item: (item[2], item[0], item[1], item[3]))
         return [(grip, yaw) for *_, grip, yaw in grips]
 
-    def _neighbour_points(self, obj: Any) -> np.ndarray:
-        """Surface samples (world, 3-D) of every object but ``obj``."""
+    def _neighbour_points(self, *skip: Any) -> np.ndarray:
+        """Surface samples (world, 3-D) of every object but ``skip``."""
+        names = {obj.name for obj in skip}
         clouds = [
             other.points_world(256, seed=5)
             for name, other in self._session.world.objects.items()
-            if name != obj.name
+            if name not in names
         ]
         return np.vstack(clouds) if clouds else np.empty((0, 3))
 
@@ -558,7 +567,13 @@ class SimArm(SimDevice):
         centre_local = (local.min(axis=0) + local.max(axis=0)) / 2.0
         extent = np.ptp(local, axis=0)
         long_axis = np.array([1.0, 0.0, 0.0]) if extent[0] >= extent[1] else np.array([0, 1.0, 0])
-        if action in CROSSWISE_ACTIONS:
+        toward_magnets = (
+            self._toward_magnets(part, centre_local) if attachment == "magnetic" else []
+        )
+        if toward_magnets:
+            # Its magnets are at known places (a stick's end, a bar's spine): join there.
+            candidates = toward_magnets
+        elif action in CROSSWISE_ACTIONS:
             side = np.cross([0.0, 0.0, 1.0], long_axis)
             if "back" in part.anchors:
                 back = part.point("back") - centre_local
@@ -602,6 +617,21 @@ class SimArm(SimDevice):
             point_local[2] = (rim[:, 2].min() + rim[:, 2].max()) / 2.0
         outward = _horizontal(rotation.apply(direction_local))
         return part.to_world(point_local[None, :])[0], outward
+
+    @staticmethod
+    def _toward_magnets(part: Any, centre_local: np.ndarray) -> list[np.ndarray]:
+        """Horizontal directions (part frame) from the centre to each of the part's own
+        magnets, when they sit at known places off its centre; else none."""
+        magnets = part.spec.capabilities.magnets
+        if not isinstance(magnets, tuple):
+            return []
+        directions = []
+        for ref in magnets:
+            offset = part.point(ref) - centre_local
+            offset[2] = 0.0
+            if np.linalg.norm(offset) > 0.01:
+                directions.append(offset / np.linalg.norm(offset))
+        return directions
 
     def _other_points(self, *skip: Any) -> np.ndarray:
         """Surface samples (xy) of every object but ``skip``, for approach clearance."""
@@ -667,7 +697,9 @@ class SimArm(SimDevice):
             rotation = self._dock_rotation(
                 wrist, handle, part, joint, outward, attachment, pitch=pitch
             )
-            position, raised = self._dock_position(wrist, rotation, tool_point, target, floor=floor)
+            position, raised = self._dock_position(
+                wrist, rotation, tool_point, target, floor=floor, approach=outward, skip=part
+            )
             if raised <= DOCK_RAISE:
                 return rotation, position
             if best is None or raised < best[0]:
@@ -725,18 +757,27 @@ class SimArm(SimDevice):
         target: np.ndarray,
         *,
         floor: bool = True,
+        approach: np.ndarray | None = None,
+        skip: Any = None,
     ) -> tuple[np.ndarray, float]:
         """The wrist position that puts the tool point at ``target``, lifted clear of the
-        table, and how far it had to be lifted (m)."""
+        table and of the objects the handle would come down on (there and ``approach`` *
+        6 cm out, where it comes down), and how far it had to be lifted (m)."""
         grip, held = wrist.tool_pose()
         in_tool = held.inv().apply(tool_point - grip)
         position = target - rotation.apply(in_tool)
         if not floor:
             return position, 0.0
         points = np.vstack([np.asarray(self._surface(body), float) for body in wrist.tool.bodies])
-        in_tool_points = held.inv().apply(points - grip)
-        lowest = float((rotation.apply(in_tool_points) + position)[:, 2].min())
+        docked = rotation.apply(held.inv().apply(points - grip)) + position
+        lowest = float(docked[:, 2].min())
         raised = max(0.0, self._session.world.table_height + 0.001 - lowest)
+        skipped = [obj for obj in (skip,) if obj is not None]
+        skipped += [self._session.world.object_by_body(body) for body in wrist.tool.bodies]
+        obstacles = self._neighbour_points(*skipped)
+        if approach is not None and len(obstacles):
+            for pose in (docked, docked + approach * 0.06):
+                raised = max(raised, _overlap_height(pose, obstacles))
         return position + np.array([0.0, 0.0, raised]), raised
 
     def _surface(self, body: int) -> np.ndarray:
