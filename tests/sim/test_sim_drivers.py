@@ -347,3 +347,47 @@ def test_a_pick_among_close_neighbours_takes_a_grip_the_hand_fits() -> None:
         assert max(moved.values()) < 0.005
     finally:
         built.close()
+
+
+def _build_in_scene(action: str, seed: int, part: str, handle: str, *, substitute=False):
+    """Pick ``handle`` and attach ``part`` to it by magnets in scene (action, seed); the arm
+    state after, or the error raised."""
+    from executive.bench.sim_trials import SceneSession, SimDevices
+    from sim.scenes import make_scene
+
+    devices = SimDevices(
+        SceneSession(make_scene(action, 10, seed, substitute=substitute), seed=seed)
+    )
+    try:
+        world = devices.session.world
+        ref = {
+            name: ObjectRef(name, tuple(world.objects[name].pose()[0])) for name in (part, handle)
+        }
+        wait(devices.arm.pick(target=ref[handle]), timeout=60)
+        wait(
+            devices.arm.attach(part=ref[part], handle=ref[handle], attachment="magnetic"),
+            timeout=60,
+        )
+        return devices.arm.state()
+    finally:
+        devices.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("action", "seed", "part", "handle"),
+    [("rake", 2, "wooden_block", "steel_bar_long"), ("rake", 2, "magnet_stick", "steel_bar_long")],
+)
+def test_a_part_with_its_own_magnet_is_joined_at_the_magnet(action, seed, part, handle) -> None:
+    """wooden_block's magnet is at one end, magnet_stick's at end_b: the joint goes there (it
+    went to the side facing the handle and the join failed: 'has no magnet there')."""
+    state = _build_in_scene(action, seed, part, handle)
+    assert set(state.holding) == {part, handle}
+
+
+@pytest.mark.slow
+def test_the_handle_docks_clear_of_a_neighbour_under_it() -> None:
+    """hit seed 1001 (with a substitute): magnet_stick docking on steel_block's side came down
+    on the plastic_tray beside it and stayed 3 cm high, too far for the magnet to hold."""
+    state = _build_in_scene("hit", 1001, "steel_block", "magnet_stick", substitute=True)
+    assert set(state.holding) == {"steel_block", "magnet_stick"}
