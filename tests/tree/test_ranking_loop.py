@@ -198,13 +198,29 @@ def test_a_substitute_that_fails_alone_blames_nothing() -> None:
     assert _tried(report) == [1, 2] and report.success
 
 
-def test_a_handle_the_hand_could_not_pick_is_postponed() -> None:
+STICK_HELD = (
+    SPONGE_FIRST[0],
+    SPONGE_FIRST[3],
+    FakeCandidate(kind="construction", objects=("cork", "stick"), score=1.45, attachment="pierce"),
+    SPONGE_FIRST[2],
+)
+
+
+def test_a_handle_the_hand_could_not_pick_twice_is_postponed() -> None:
     arm = MockArm(successful_tools=["spoon"])
-    arm.script.add("pick", key="stick", error=GraspFailed(target="stick", detail="too wide"))
-    ranking = (SPONGE_FIRST[0], SPONGE_FIRST[3], SPONGE_FIRST[2])
-    report = finish(make_run(devices=mock_devices(arm=arm), ranking=ranking))
-    # foam_strip+stick needs the stick in hand too: the spoon goes first.
-    assert _tried(report) == [1, 3] and report.success
+    wide = GraspFailed(target="stick", detail="too wide")
+    arm.script.add("pick", key="stick", error=wide, times=None)
+    report = finish(make_run(devices=mock_devices(arm=arm), ranking=STICK_HELD))
+    # Two picks of the stick failed: cork+stick needs it in hand too, the spoon goes first.
+    assert _tried(report) == [1, 2, 4] and report.success
+
+
+def test_one_missed_pick_is_tried_again() -> None:
+    arm = MockArm(successful_tools=["foam_strip+stick"])
+    arm.script.add("pick", key="stick", error=GraspFailed(target="stick", detail="slipped"))
+    report = finish(make_run(devices=mock_devices(arm=arm), ranking=STICK_HELD))
+    # The stick slipped once: the next candidate held by it is not put off.
+    assert _tried(report) == [1, 2] and report.success
 
 
 def test_postponed_candidates_are_still_tried_when_nothing_else_is_left() -> None:
