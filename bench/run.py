@@ -167,7 +167,9 @@ def main() -> None:
     try:
         seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else range(args.scenes)
     except ValueError:
-        parser.error(f"--seeds must be comma-separated integers, got {args.seeds!r}")
+        seeds = [-1]
+    if min(seeds, default=0) < 0:
+        parser.error(f"--seeds must be comma-separated integers >= 0, got {args.seeds!r}")
     summaries = []
     for action in actions:
         results = []

@@ -475,6 +475,8 @@ def make_scene(
     substitute, and without it no object meant as a substitute for the action.
     """
     _check_action(action)
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise InputError(f"a scene's seed must be a non-negative integer, got {seed!r}")
     rules = scene_rules()
     needed = 2 + int(substitute)
     if n_objects < needed:

@@ -349,7 +349,7 @@ class SimArm(SimDevice):
         end = self._working_end_local(obj)
         _, quat = obj.pose()
         base = self._session.world.panda_base
-        neighbours = self._neighbour_points(obj)
+        neighbours = self._points_of_others(obj)
         grips: list[tuple[bool, int, bool, int, np.ndarray, float]] = []
         for preference, (along, across) in enumerate(((0, 1), (1, 0))):
             low, high = local[:, along].min(), local[:, along].max()
@@ -385,11 +385,11 @@ class SimArm(SimDevice):
         grips.sort(key=lambda item: (item[2], item[0], item[1], item[3]))
         return [(grip, yaw) for *_, grip, yaw in grips]
 
-    def _neighbour_points(self, *skip: Any) -> np.ndarray:
-        """Surface samples (world, 3-D) of every object but ``skip``."""
+    def _points_of_others(self, *skip: Any, samples: int = 256) -> np.ndarray:
+        """Surface samples (world, 3-D) of every object but ``skip``, for clearance."""
         names = {obj.name for obj in skip}
         clouds = [
-            other.points_world(256, seed=5)
+            other.points_world(samples, seed=5)
             for name, other in self._session.world.objects.items()
             if name not in names
         ]
@@ -590,7 +590,7 @@ class SimArm(SimDevice):
         centre_world = part.to_world(centre_local[None, :])[0]
         toward = _horizontal(handle_points.mean(axis=0) - centre_world)
         length = float(np.ptp(handle.points_local(256)[:, 0]))
-        others = self._other_points(part, handle)
+        others = self._points_of_others(part, handle, samples=128)[:, :2]
 
         def preference(direction: np.ndarray) -> tuple[float, float]:
             outward = _horizontal(rotation.apply(direction))
@@ -632,16 +632,6 @@ class SimArm(SimDevice):
             if np.linalg.norm(offset) > 0.01:
                 directions.append(offset / np.linalg.norm(offset))
         return directions
-
-    def _other_points(self, *skip: Any) -> np.ndarray:
-        """Surface samples (xy) of every object but ``skip``, for approach clearance."""
-        names = {obj.name for obj in skip}
-        clouds = [
-            obj.points_world(128, seed=5)[:, :2]
-            for name, obj in self._session.world.objects.items()
-            if name not in names
-        ]
-        return np.vstack(clouds) if clouds else np.empty((0, 2))
 
     @staticmethod
     def _clearance(start: np.ndarray, direction: np.ndarray, length: float, points: np.ndarray):
@@ -692,13 +682,15 @@ class SimArm(SimDevice):
     ) -> tuple[Rotation, np.ndarray]:
         """The wrist's rotation and position at the joint: the least downward pitch of the
         handle that keeps it off the table (when ``floor``) with its tool point at ``target``."""
+        # What the handle must not come down on: every object but the two being joined.
+        obstacles = self._points_of_others(part, handle) if floor else None
         best: tuple[float, Rotation, np.ndarray] | None = None
         for pitch in pitches:
             rotation = self._dock_rotation(
                 wrist, handle, part, joint, outward, attachment, pitch=pitch
             )
             position, raised = self._dock_position(
-                wrist, rotation, tool_point, target, floor=floor, approach=outward, skip=part
+                wrist, rotation, tool_point, target, obstacles=obstacles, approach=outward
             )
             if raised <= DOCK_RAISE:
                 return rotation, position
@@ -756,26 +748,23 @@ class SimArm(SimDevice):
         tool_point: np.ndarray,
         target: np.ndarray,
         *,
-        floor: bool = True,
-        approach: np.ndarray | None = None,
-        skip: Any = None,
+        obstacles: np.ndarray | None,
+        approach: np.ndarray,
     ) -> tuple[np.ndarray, float]:
         """The wrist position that puts the tool point at ``target``, lifted clear of the
-        table and of the objects the handle would come down on (there and ``approach`` *
-        6 cm out, where it comes down), and how far it had to be lifted (m)."""
+        table and of the ``obstacles`` (points) the handle would come down on (there and
+        ``approach`` * 6 cm out, where it comes down), and how far it had to be lifted (m).
+        ``obstacles`` None: no lifting at all (jaws slide in through the table top)."""
         grip, held = wrist.tool_pose()
         in_tool = held.inv().apply(tool_point - grip)
         position = target - rotation.apply(in_tool)
-        if not floor:
+        if obstacles is None:
             return position, 0.0
         points = np.vstack([np.asarray(self._surface(body), float) for body in wrist.tool.bodies])
         docked = rotation.apply(held.inv().apply(points - grip)) + position
         lowest = float(docked[:, 2].min())
         raised = max(0.0, self._session.world.table_height + 0.001 - lowest)
-        skipped = [obj for obj in (skip,) if obj is not None]
-        skipped += [self._session.world.object_by_body(body) for body in wrist.tool.bodies]
-        obstacles = self._neighbour_points(*skipped)
-        if approach is not None and len(obstacles):
+        if len(obstacles):
             for pose in (docked, docked + approach * 0.06):
                 raised = max(raised, _overlap_height(pose, obstacles))
         return position + np.array([0.0, 0.0, raised]), raised

@@ -5,14 +5,14 @@ ran and did not work, its action part held that way was most likely at fault (a 
 edge too thick to slide under the pancake fails the coin in pliers' jaws as surely as
 the coin in tongs'); the same part joined another way (a foam block pierced by a
 screwdriver rather than squeezed in pliers) is a fresh idea. When the hand could not
-pick the held object twice, every candidate held by it will likely fail the same way; one
-missed pick may be chance (a neighbour in the way of one grip, a slip), and the next
-candidate held by that object tries again. A substitute that fails alone blames
-nothing: it may only be too short, which is what a handle is for. After each failure the candidates still to try
-are re-ordered, stably: those that need a blamed object in the role it failed in go
-after all the others. Nothing is dropped, so a ranking is still tried to the end when
-nothing else works; only the order changes, and the attempt history keeps each
-candidate's original rank.
+pick the held object twice, every candidate held by it will likely fail the same way;
+one missed pick may be chance (a neighbour in the way of one grip, a slip), and the
+next candidate held by that object tries again. A substitute that fails alone blames
+nothing: it may only be too short, which is what a handle is for. After each failure
+the candidates still to try are re-ordered, stably: those that need a blamed object in
+the role it failed in go after all the others. Nothing is dropped, so a ranking is
+still tried to the end when nothing else works; only the order changes, and the
+attempt history keeps each candidate's original rank.
 """
 
 from __future__ import annotations

@@ -202,5 +202,7 @@ def test_bad_requests_are_refused():
         make_scene("juggle")
     with pytest.raises(InputError, match="at least 3"):
         make_scene("hit", 2, substitute=True)
+    with pytest.raises(InputError, match="seed must be a non-negative integer, got -1"):
+        make_scene("hit", 10, -1)
     with pytest.raises(InputError, match="unknown demo"):
         demo_scene("nope-demo")
