@@ -359,7 +359,10 @@ def test_a_killed_arm_node_fails_the_running_motion_at_once() -> None:
             job.result()
         assert raised.value.device == "arm" and "check the connection" in str(raised.value)
         assert time.monotonic() - killed < 1.0
-        assert not arm.state().connected
+        # The dropped query and the lost liveliness token are two events on the
+        # session; either may arrive first, so the state follows within a second.
+        gone = wait_until(lambda: not arm.state().connected, within=1.0)
+        print(f"state disconnected {gone * 1e3:.0f} ms after the job failed")
         arm.stop()  # the safe stop still returns at once, with nobody to hear it
         assert arm.stops == 1
     finally:
