@@ -344,8 +344,11 @@ def trace_lines(
         voxels += np.take(table[2], rows[2, lo:hi], axis=0)
         voxels += first_voxel[lo:hi, None]
         marked = np.take(occupancy, voxels).astype(_F32)
-        # A matrix-vector product sums short rows far faster than .sum(axis=1).
-        occupied_sorted[lo:hi] = marked @ np.ones(length, dtype=_F32)
+        # A matrix-vector product sums short rows far faster than .sum(axis=1). The
+        # rows hold only 0 and 1; some OpenBLAS kernels still raise the FE_INVALID
+        # flag (numpy issue 24067), which numpy would report as a spurious warning.
+        with np.errstate(invalid="ignore"):
+            occupied_sorted[lo:hi] = marked @ np.ones(length, dtype=_F32)
     occupied = np.empty(len(order), dtype=np.int32)
     occupied[order] = occupied_sorted
     return occupied, crossed
