@@ -17,11 +17,12 @@ them; the ObjectRef's points are not needed):
   are tried first, and up to three are tried before the pick counts as out of reach.
 - ``attach``: the held handle is handed over from the Panda to the force-bounded wrist
   of ``sim.actions.Wrist`` (the stand-in for a compliant hand that ``sim.validate``
-  also uses; the Panda's links then pass through the tool) and carried by simulated
-  motion until its tool point (pierce tip, jaws, magnet) meets the part's attachment
-  point, approaching from outside the part. Then ``sim.attach.attach`` checks the
-  physical conditions (pierceable material, jaw opening, magnets, touching) and joins
-  the two bodies, and the tool is lifted. The attachment point is chosen from the
+  also uses; the Panda's links then pass through the handle and the part) and carried
+  by simulated motion until its tool point (pierce tip, jaws, magnet) meets the part's
+  attachment point, approaching from outside the part; where the part has moved
+  meanwhile (it crept, or was nudged), the handle follows it. Then ``sim.attach.attach``
+  checks the physical conditions (pierceable material, jaw opening, magnets, touching)
+  and joins the two bodies, and the tool is lifted. The attachment point is chosen from the
   part's surface: on its long side for tools whose head lies across the handle
   (hit, rake, squeegee), at its end for tools whose head continues the handle (flip,
   screw, scoop), on the side whose approach is clear of other objects. The handle
@@ -102,6 +103,10 @@ DOCK_PITCHES = tuple(np.deg2rad(angle) for angle in (0.0, 10.0, 20.0, 30.0, 40.0
 DOCK_RAISE = 0.010
 #: How far the tool point goes past the part's surface when docking (m), per attachment.
 DOCK_DEPTH = {"pierce": 0.008, "grasp": 0.006, "magnetic": 0.0}
+#: A docked part whose attachment point moved further than this (m) since the dock was
+#: planned is followed, at most this many times.
+DOCK_SETTLED = 0.004
+DOCK_CORRECTIONS = 2
 #: Height above the table the wrist carries the handle at between places (m).
 CARRY_HEIGHT = 0.22
 #: The anchor at the working end of a substitute tool, per catalogue kind.
@@ -487,7 +492,11 @@ class SimArm(SimDevice):
         handle = self._object(handle_name, f"attach {part_name}")
         tool_point = self._handle_tool_point(handle, attachment)
         joint, outward = self._attachment_point(part, handle, attachment)
+        joint_on_part = part.to_local(joint[None, :])[0]
         wrist = self._hand_over(handle, tool_point)
+        # The Panda stands aside while the wrist works: its links pass through the part
+        # too, as through the handle (scoop seed 1: its arm tipped a bowl being lifted).
+        self._ignore_robot(part.body)
         self._ignore_collisions(handle.body, part.body)
         target = joint - outward * (DOCK_DEPTH[attachment] - self._beyond(handle, attachment))
         # Jaws slide in level, the lower one under the part's edge (through the table top).
@@ -511,8 +520,9 @@ class SimArm(SimDevice):
             approach=outward,
             through=(handle.body, world.table) if through_table else None,
         )
+        self._follow_part(wrist, part, joint_on_part, joint, position, rotation)
         try:
-            join(attachment, part, handle, part_point=tuple(part.to_local(joint[None, :])[0]))
+            join(attachment, part, handle, part_point=tuple(joint_on_part))
         except AttachmentError as error:
             raise AttachmentImpossible(
                 part=part_name, handle=handle_name, attachment=attachment, detail=str(error)
@@ -530,6 +540,29 @@ class SimArm(SimDevice):
                 attachment=attachment,
                 detail=f"the joint did not hold: {part_name} stayed on the table",
             )
+
+    def _follow_part(
+        self,
+        wrist: Any,
+        part: Any,
+        joint_on_part: np.ndarray,
+        planned: np.ndarray,
+        position: np.ndarray,
+        rotation: Rotation,
+    ) -> None:
+        """Look at the part again once docked and follow it if it moved since the dock
+        was planned (it crept on the table or the approach nudged it): the wrist moves by
+        as much as the attachment point did, up to ``DOCK_CORRECTIONS`` times."""
+        from sim.actions import Waypoint
+
+        for _ in range(DOCK_CORRECTIONS):
+            moved = part.to_world(joint_on_part[None, :])[0] - planned
+            if float(np.linalg.norm(moved)) <= DOCK_SETTLED:
+                return
+            planned = planned + moved
+            position = position + moved
+            wrist.follow([Waypoint(position, rotation, 0.4, max_force=100.0)])
+            wrist.hold(0.2)
 
     def _handle_tool_point(self, handle: Any, attachment: str) -> np.ndarray:
         """World point of the handle that meets the part (tip, jaws, or its magnet end)."""
