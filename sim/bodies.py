@@ -30,6 +30,11 @@ SHAPES = ("box", "cylinder", "capsule", "sphere")
 #: pybullet's compound shapes hold at most 16 children (more crash the physics server).
 MAX_PIECES = 16
 _IDENTITY = (0.0, 0.0, 0.0, 1.0)
+#: The least thickness (m) of a hollow object's floor or lid disc in collisions. pybullet's
+#: contact between a table and a cylinder about 1 mm thick jitters: a bowl, spoon or can
+#: standing on such a disc crept across the table (up to 20 mm in 2.5 s) and never
+#: settled; at 4 mm none of the 60 benchmark scenes' objects moves 0.5 mm in 2.5 s.
+FLOOR_COLLISION = 0.004
 
 
 @dataclass(frozen=True)
@@ -38,7 +43,9 @@ class Piece:
 
     ``size``: box half extents (hx, hy, hz); cylinder and capsule (radius, length) with the
     axis along the piece's local z (a capsule's length excludes its end caps, as in
-    pybullet); sphere (radius,).
+    pybullet); sphere (radius,). ``thicken``: extra length (m) of a cylinder's collision
+    shape only, grown toward local +z (negative: toward -z); mass, visuals and sampled
+    surfaces keep ``size``.
     """
 
     shape: str
@@ -47,6 +54,7 @@ class Piece:
     orientation: tuple[float, float, float, float]
     material: str
     tag: str = ""
+    thicken: float = 0.0
 
     @cached_property
     def rotation(self) -> np.ndarray:
@@ -271,9 +279,21 @@ class _Layout:
             Piece(shape, (radius, length), _t3((a + b) / 2), quat, self.material(tag), tag)
         )
 
-    def disc(self, centre: Sequence[float], radius: float, thickness: float, tag: str) -> None:
+    def disc(
+        self,
+        centre: Sequence[float],
+        radius: float,
+        thickness: float,
+        tag: str,
+        *,
+        inside: int = 0,
+    ) -> None:
+        """A flat disc; ``inside`` (+1 up, -1 down): the floor or lid of a hollow object,
+        whose collision shape grows that way to ``FLOOR_COLLISION`` thick."""
+        thicken = inside * max(0.0, FLOOR_COLLISION - thickness)
+        material = self.material(tag)
         self.pieces.append(
-            Piece("cylinder", (radius, thickness), _t3(centre), _IDENTITY, self.material(tag), tag)
+            Piece("cylinder", (radius, thickness), _t3(centre), _IDENTITY, material, tag, thicken)
         )
 
     def anchor(self, name: str, point: Sequence[float]) -> None:
@@ -363,7 +383,7 @@ def _build_ring(lay: _Layout, d: _Dims) -> None:
 def _build_bowl(lay: _Layout, d: _Dims) -> None:
     radius, depth, wall = d("radius"), d("depth"), d("wall")
     base = radius * d("base_fraction", 0.55)
-    lay.disc((0, 0, wall / 2), base, wall, "bottom")
+    lay.disc((0, 0, wall / 2), base, wall, "bottom", inside=1)
     run, rise = radius - base, depth - wall
     slant = math.hypot(run, rise)
     tilt = math.atan2(run, rise)
@@ -387,12 +407,12 @@ def _build_bowl(lay: _Layout, d: _Dims) -> None:
 def _build_cup(lay: _Layout, d: _Dims) -> None:
     radius, height, wall = d("radius"), d("height"), d("wall")
     segments = d.count("segments", 12)
-    lay.disc((0, 0, wall / 2), radius, wall, "bottom")
+    lay.disc((0, 0, wall / 2), radius, wall, "bottom", inside=1)
     _ring_of_boxes(
         lay, radius - wall / 2, height / 2 + wall / 2, segments, wall, height - wall, "wall"
     )
     if d.flag("closed"):
-        lay.disc((0, 0, height - wall / 2), radius, wall, "lid")
+        lay.disc((0, 0, height - wall / 2), radius, wall, "lid", inside=-1)
     lay.anchor("rim", (radius, 0, height))
     lay.anchor("side", (radius, 0, height / 2))
     lay.anchor("top", (0, 0, height))
@@ -553,7 +573,7 @@ def _build_spoon(lay: _Layout, d: _Dims) -> None:
     handle_len, r = d("handle_length"), d("handle_radius")
     radius, depth, wall = d("bowl_radius"), d("bowl_depth"), d("wall")
     base = radius * 0.55
-    lay.disc((0, 0, wall / 2), base, wall, "bowl")
+    lay.disc((0, 0, wall / 2), base, wall, "bowl", inside=1)
     run, rise = radius - base, depth - wall
     tilt = math.atan2(run, rise)
     _ring_of_boxes(
@@ -719,6 +739,7 @@ def build_geometry(spec: ObjectSpec) -> Geometry:
             pc.orientation,
             pc.material,
             pc.tag,
+            pc.thicken,
         )
         for pc in lay.pieces
     )
@@ -736,6 +757,13 @@ def build_geometry(spec: ObjectSpec) -> Geometry:
 
 
 # --------------------------------------------------------------------------- pybullet
+
+
+def _thickened_centre(piece: Piece) -> list[float]:
+    """A piece's collision-shape centre in the object frame: moved half its ``thicken``
+    along its axis, so that the extra thickness grows on one side only."""
+    axis = piece.rotation[:, 2]
+    return list(np.asarray(piece.position) + axis * piece.thicken / 2.0)
 
 
 def create_body(
@@ -773,8 +801,8 @@ def create_body(
         shapeTypes=shape_types,
         halfExtents=half_extents,
         radii=radii,
-        lengths=lengths,
-        collisionFramePositions=positions,
+        lengths=[length + abs(pc.thicken) for length, pc in zip(lengths, pieces, strict=True)],
+        collisionFramePositions=[_thickened_centre(pc) for pc in pieces],
         collisionFrameOrientations=orientations,
         physicsClientId=client,
     )
