@@ -391,3 +391,81 @@ def test_the_handle_docks_clear_of_a_neighbour_under_it() -> None:
     on the plastic_tray beside it and stayed 3 cm high, too far for the magnet to hold."""
     state = _build_in_scene("hit", 1001, "steel_block", "magnet_stick", substitute=True)
     assert set(state.holding) == {"steel_block", "magnet_stick"}
+
+
+def _nudge_during_attach(world, name: str, *, after_steps: int, by: np.ndarray):
+    """Test-only disturbance: once ``after_steps`` world steps have passed, shift ``name``
+    by ``by`` (a hand bumping the table), as the dock is being carried out."""
+    import pybullet as p
+
+    step, count, nudged = world.step, [0], []
+
+    def nudging_step(n: int = 1) -> None:
+        count[0] += n
+        if count[0] - n < after_steps <= count[0]:
+            body = world.objects[name].body
+            position, orientation = p.getBasePositionAndOrientation(
+                body, physicsClientId=world.client
+            )
+            moved = list(np.asarray(position) + by)
+            p.resetBasePositionAndOrientation(
+                body, moved, orientation, physicsClientId=world.client
+            )
+            nudged.append(moved)
+        step(n)
+
+    world.step = nudging_step
+    return nudged
+
+
+@pytest.mark.slow
+def test_the_docking_handle_follows_a_part_that_moved() -> None:
+    """scoop seed 8: the steel bowl crept 21 mm during the dock and the magnet stopped 17 mm
+    from the joint (15 mm hold); the handle now follows the part. A 25 mm nudge mid-dock."""
+    from executive.bench.sim_trials import SceneSession, SimDevices
+    from sim.scenes import make_scene
+
+    devices = SimDevices(SceneSession(make_scene("scoop", 10, 8), seed=8))
+    try:
+        world = devices.session.world
+        ref = {n: ObjectRef(n, tuple(world.objects[n].pose()[0])) for n in world.objects}
+        wait(devices.arm.pick(target=ref["magnet_stick"]), timeout=60)
+        nudged = _nudge_during_attach(
+            world, "steel_bowl_small", after_steps=150, by=np.array([0.025, 0.0, 0.0])
+        )
+        job = devices.arm.attach(
+            part=ref["steel_bowl_small"], handle=ref["magnet_stick"], attachment="magnetic"
+        )
+        wait(job, timeout=60)
+        assert len(nudged) == 1  # the bowl was moved once the dock was planned
+        assert set(devices.arm.state().holding) == {"steel_bowl_small", "magnet_stick"}
+    finally:
+        devices.close()
+
+
+@pytest.mark.slow
+def test_the_panda_does_not_tip_the_part_it_lifts() -> None:
+    """scoop seed 1: lifting the joined bowl, the Panda's links (standing aside, the wrist
+    holds the handle) struck it and tipped it 24 degrees, so it held no bead."""
+    from scipy.spatial.transform import Rotation
+
+    from executive.bench.sim_trials import SceneSession, SimDevices
+    from sim.scenes import make_scene
+
+    devices = SimDevices(SceneSession(make_scene("scoop", 10, 1), seed=1))
+    try:
+        world = devices.session.world
+        ref = {n: ObjectRef(n, tuple(world.objects[n].pose()[0])) for n in world.objects}
+        wait(devices.arm.pick(target=ref["magnet_stick"]), timeout=60)
+        wait(
+            devices.arm.attach(
+                part=ref["steel_bowl_small"], handle=ref["magnet_stick"], attachment="magnetic"
+            ),
+            timeout=60,
+        )
+        up = Rotation.from_quat(world.objects["steel_bowl_small"].pose()[1]).apply([0, 0, 1])
+        tilt = float(np.degrees(np.arccos(np.clip(up[2], -1.0, 1.0))))
+        print(f"bowl tilt after the lift: {tilt:.1f} degrees")
+        assert tilt < 8.0
+    finally:
+        devices.close()

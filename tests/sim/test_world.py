@@ -137,3 +137,24 @@ def test_arm_joint_indices_are_revolute(world):
     for joint in PANDA_ARM_JOINTS:
         info = p.getJointInfo(world.panda, joint, physicsClientId=world.client)
         assert info[2] == p.JOINT_REVOLUTE
+
+
+@pytest.mark.parametrize(
+    ("action", "seed", "creeper"),
+    [("scoop", 4, "steel_bowl_small"), ("flip", 8, "steel_spoon"), ("squeegee", 6, "soda_can")],
+)
+def test_a_built_scene_stays_at_rest(action, seed, creeper):
+    """On their 1 mm floor discs these objects crept 14-20 mm in 2.5 s on the table and never
+    settled (the dock planned for one then missed it); now nothing moves 0.5 mm."""
+    from sim.scenes import make_scene
+
+    with World(camera_size=(64, 48)) as world:
+        make_scene(action, 10, seed).build(world)
+        assert creeper in world.objects
+        before = {name: obj.pose()[0] for name, obj in world.objects.items()}
+        world.step(round(2.5 / world.time_step))
+        moved = {
+            n: float(np.linalg.norm(o.pose()[0] - before[n])) for n, o in world.objects.items()
+        }
+        print({n: f"{d * 1000:.2f} mm" for n, d in moved.items()})
+        assert max(moved.values()) < 5e-4
