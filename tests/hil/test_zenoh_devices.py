@@ -431,7 +431,9 @@ def test_the_arm_node_disappearing_mid_build_fails_the_attempt_and_stops_the_arm
     assert [(a.rank, a.outcome) for a in report.attempts] == [(1, "build_failed")]
     assert "device fault during pick stick" in report.attempts[0].reason
     assert arm.stops >= 1  # the safe stop was attempted
-    assert arm.link.lost_count == 1 and not arm.state().connected
+    # The lost token may arrive just after the dropped query that ended the run.
+    wait_until(lambda: arm.link.lost_count == 1, within=1.0)
+    assert not arm.state().connected
 
 
 def test_an_arm_error_reply_is_the_typed_error(rig: Rig) -> None:
