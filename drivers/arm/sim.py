@@ -13,8 +13,9 @@ them; the ObjectRef's points are not needed):
   fingers closing across the object's width (hand yawed to the object), closes the
   fingers, and holds the object with a fixed constraint once both fingers touch it
   (``sim.arm.PandaArm``'s grasp model), then lifts it. The grip is on the part of the
-  object away from its working end (tool point, magnet, head); grips within easy reach
-  are tried first, and up to three are tried before the pick counts as out of reach.
+  object away from its working end (tool point, magnet, head); grips within easy reach,
+  and among them those whose open hand meets no neighbour, are tried first, and up to
+  ``GRIP_TRIES`` are tried before the pick counts as out of reach.
 - ``attach``: the held handle is handed over from the Panda to the force-bounded wrist
   of ``sim.actions.Wrist`` (the stand-in for a compliant hand that ``sim.validate``
   also uses; the Panda's links then pass through the handle and the part) and carried
@@ -22,8 +23,8 @@ them; the ObjectRef's points are not needed):
   attachment point, approaching from outside the part; where the part has moved
   meanwhile (it crept, or was nudged), the handle follows it. Then ``sim.attach.attach``
   checks the physical conditions (pierceable material, jaw opening, magnets, touching)
-  and joins the two bodies, and the tool is lifted. The attachment point is chosen from the
-  part's surface: on its long side for tools whose head lies across the handle
+  and joins the two bodies, and the tool is lifted. The attachment point is chosen from
+  the part's surface: on its long side for tools whose head lies across the handle
   (hit, rake, squeegee), at its end for tools whose head continues the handle (flip,
   screw, scoop), on the side whose approach is clear of other objects. The handle
   comes in level, or pitched down just enough to clear the table.
