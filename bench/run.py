@@ -164,12 +164,11 @@ def main() -> None:
     unknown = sorted(set(actions) - set(run_command.RUN_ACTIONS))
     if unknown:
         parser.error(f"unknown action(s) {', '.join(unknown)}")
-    try:
-        seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else range(args.scenes)
-    except ValueError:
-        seeds = [-1]
-    if min(seeds, default=0) < 0:
-        parser.error(f"--seeds must be comma-separated integers >= 0, got {args.seeds!r}")
+    seeds = range(args.scenes)
+    if args.seeds:
+        seeds = [int(v) for v in args.seeds.split(",") if v.strip().isdigit()]
+        if len(seeds) != len(args.seeds.split(",")):
+            parser.error(f"--seeds must be comma-separated integers >= 0, got {args.seeds!r}")
     summaries = []
     for action in actions:
         results = []

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cache, cached_property
 
 import numpy as np
@@ -732,16 +732,7 @@ def build_geometry(spec: ObjectSpec) -> Geometry:
     low, high = np.min(lows, axis=0), np.max(highs, axis=0)
     shift = -np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, low[2]])
     pieces = tuple(
-        Piece(
-            pc.shape,
-            pc.size,
-            _t3(np.asarray(pc.position) + shift),
-            pc.orientation,
-            pc.material,
-            pc.tag,
-            pc.thicken,
-        )
-        for pc in lay.pieces
+        replace(piece, position=_t3(np.asarray(piece.position) + shift)) for piece in lay.pieces
     )
     anchors = {name: point + shift for name, point in lay.anchors.items()}
     masses = np.array([pc.volume() * material_named(pc.material).density for pc in pieces])

@@ -716,15 +716,21 @@ class SimArm(SimDevice):
     ) -> tuple[Rotation, np.ndarray]:
         """The wrist's rotation and position at the joint: the least downward pitch of the
         handle that keeps it off the table (when ``floor``) with its tool point at ``target``."""
-        # What the handle must not come down on: every object but the two being joined.
-        obstacles = self._points_of_others(part, handle) if floor else None
+        grip, held = wrist.tool_pose()
+        in_tool = held.inv().apply(tool_point - grip)
+        clearance = None
+        if floor:
+            # The held tool's surface in the tool frame, and what it must not come down on:
+            # every object but the two being joined. Both are the same at every pitch.
+            surface = np.vstack([self._surface(body) for body in wrist.tool.bodies])
+            clearance = (held.inv().apply(surface - grip), self._points_of_others(part, handle))
         best: tuple[float, Rotation, np.ndarray] | None = None
         for pitch in pitches:
             rotation = self._dock_rotation(
                 wrist, handle, part, joint, outward, attachment, pitch=pitch
             )
             position, raised = self._dock_position(
-                wrist, rotation, tool_point, target, obstacles=obstacles, approach=outward
+                rotation, in_tool, target, clearance=clearance, approach=outward
             )
             if raised <= DOCK_RAISE:
                 return rotation, position
@@ -777,25 +783,23 @@ class SimArm(SimDevice):
 
     def _dock_position(
         self,
-        wrist: Any,
         rotation: Rotation,
-        tool_point: np.ndarray,
+        in_tool: np.ndarray,
         target: np.ndarray,
         *,
-        obstacles: np.ndarray | None,
+        clearance: tuple[np.ndarray, np.ndarray] | None,
         approach: np.ndarray,
     ) -> tuple[np.ndarray, float]:
-        """The wrist position that puts the tool point at ``target``, lifted clear of the
-        table and of the ``obstacles`` (points) the handle would come down on (there and
-        ``approach`` * 6 cm out, where it comes down), and how far it had to be lifted (m).
-        ``obstacles`` None: no lifting at all (jaws slide in through the table top)."""
-        grip, held = wrist.tool_pose()
-        in_tool = held.inv().apply(tool_point - grip)
+        """The wrist position that puts the tool point (``in_tool``, tool frame) at
+        ``target`` with the tool frame at ``rotation``, and how far (m) it had to be lifted.
+        ``clearance``: the tool's surface (tool frame) and the obstacle points it must clear,
+        there and ``approach`` * 6 cm out, where it comes down; the table is always
+        cleared. None: no lifting at all (jaws slide in through the table top)."""
         position = target - rotation.apply(in_tool)
-        if obstacles is None:
+        if clearance is None:
             return position, 0.0
-        points = np.vstack([np.asarray(self._surface(body), float) for body in wrist.tool.bodies])
-        docked = rotation.apply(held.inv().apply(points - grip)) + position
+        surface, obstacles = clearance
+        docked = rotation.apply(surface) + position
         lowest = float(docked[:, 2].min())
         raised = max(0.0, self._session.world.table_height + 0.001 - lowest)
         if len(obstacles):

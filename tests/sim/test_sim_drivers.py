@@ -4,6 +4,7 @@ caller, typed errors, cancellation between world steps, and the robot configurat
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -349,9 +350,13 @@ def test_a_pick_among_close_neighbours_takes_a_grip_the_hand_fits() -> None:
         built.close()
 
 
-def _build_in_scene(action: str, seed: int, part: str, handle: str, *, substitute=False):
-    """Pick ``handle`` and attach ``part`` to it by magnets in scene (action, seed); the arm
-    state after, or the error raised."""
+@contextmanager
+def _built_in_scene(
+    action: str, seed: int, part: str, handle: str, *, substitute=False, nudge=None
+):
+    """Pick ``handle`` and attach ``part`` to it by magnets in scene (action, seed) and yield
+    the devices, their world still open (errors raised propagate). ``nudge(world)``, if
+    given, runs between the pick and the attach."""
     from executive.bench.sim_trials import SceneSession, SimDevices
     from sim.scenes import make_scene
 
@@ -364,13 +369,21 @@ def _build_in_scene(action: str, seed: int, part: str, handle: str, *, substitut
             name: ObjectRef(name, tuple(world.objects[name].pose()[0])) for name in (part, handle)
         }
         wait(devices.arm.pick(target=ref[handle]), timeout=60)
+        if nudge is not None:
+            nudge(world)
         wait(
             devices.arm.attach(part=ref[part], handle=ref[handle], attachment="magnetic"),
             timeout=60,
         )
-        return devices.arm.state()
+        yield devices
     finally:
         devices.close()
+
+
+def _build_in_scene(action: str, seed: int, part: str, handle: str, *, substitute=False):
+    """The arm state after :func:`_built_in_scene`."""
+    with _built_in_scene(action, seed, part, handle, substitute=substitute) as devices:
+        return devices.arm.state()
 
 
 @pytest.mark.slow
@@ -393,54 +406,45 @@ def test_the_handle_docks_clear_of_a_neighbour_under_it() -> None:
     assert set(state.holding) == {"steel_block", "magnet_stick"}
 
 
-def _nudge_during_attach(world, name: str, *, after_steps: int, by: np.ndarray):
-    """Test-only disturbance: once ``after_steps`` world steps have passed, shift ``name``
-    by ``by`` (a hand bumping the table), as the dock is being carried out."""
+def _nudge_during_attach(name: str, *, after_steps: int, by: np.ndarray, nudged: list):
+    """Test-only disturbance for :func:`_built_in_scene`: once ``after_steps`` world steps of
+    the attach have passed, shift ``name`` by ``by`` (a hand bumping the table) and note it
+    in ``nudged``, as the dock is being carried out."""
     import pybullet as p
 
-    step, count, nudged = world.step, [0], []
+    def install(world) -> None:
+        step, count = world.step, [0]
 
-    def nudging_step(n: int = 1) -> None:
-        count[0] += n
-        if count[0] - n < after_steps <= count[0]:
-            body = world.objects[name].body
-            position, orientation = p.getBasePositionAndOrientation(
-                body, physicsClientId=world.client
-            )
-            moved = list(np.asarray(position) + by)
-            p.resetBasePositionAndOrientation(
-                body, moved, orientation, physicsClientId=world.client
-            )
-            nudged.append(moved)
-        step(n)
+        def nudging_step(n: int = 1) -> None:
+            count[0] += n
+            if count[0] - n < after_steps <= count[0]:
+                body = world.objects[name].body
+                position, orientation = p.getBasePositionAndOrientation(
+                    body, physicsClientId=world.client
+                )
+                moved = list(np.asarray(position) + by)
+                p.resetBasePositionAndOrientation(
+                    body, moved, orientation, physicsClientId=world.client
+                )
+                nudged.append(moved)
+            step(n)
 
-    world.step = nudging_step
-    return nudged
+        world.step = nudging_step
+
+    return install
 
 
 @pytest.mark.slow
 def test_the_docking_handle_follows_a_part_that_moved() -> None:
     """scoop seed 8: the steel bowl crept 21 mm during the dock and the magnet stopped 17 mm
     from the joint (15 mm hold); the handle now follows the part. A 25 mm nudge mid-dock."""
-    from executive.bench.sim_trials import SceneSession, SimDevices
-    from sim.scenes import make_scene
-
-    devices = SimDevices(SceneSession(make_scene("scoop", 10, 8), seed=8))
-    try:
-        world = devices.session.world
-        ref = {n: ObjectRef(n, tuple(world.objects[n].pose()[0])) for n in world.objects}
-        wait(devices.arm.pick(target=ref["magnet_stick"]), timeout=60)
-        nudged = _nudge_during_attach(
-            world, "steel_bowl_small", after_steps=150, by=np.array([0.025, 0.0, 0.0])
-        )
-        job = devices.arm.attach(
-            part=ref["steel_bowl_small"], handle=ref["magnet_stick"], attachment="magnetic"
-        )
-        wait(job, timeout=60)
+    nudged: list = []
+    nudge = _nudge_during_attach(
+        "steel_bowl_small", after_steps=150, by=np.array([0.025, 0.0, 0.0]), nudged=nudged
+    )
+    with _built_in_scene("scoop", 8, "steel_bowl_small", "magnet_stick", nudge=nudge) as devices:
         assert len(nudged) == 1  # the bowl was moved once the dock was planned
         assert set(devices.arm.state().holding) == {"steel_bowl_small", "magnet_stick"}
-    finally:
-        devices.close()
 
 
 @pytest.mark.slow
@@ -449,23 +453,9 @@ def test_the_panda_does_not_tip_the_part_it_lifts() -> None:
     holds the handle) struck it and tipped it 24 degrees, so it held no bead."""
     from scipy.spatial.transform import Rotation
 
-    from executive.bench.sim_trials import SceneSession, SimDevices
-    from sim.scenes import make_scene
-
-    devices = SimDevices(SceneSession(make_scene("scoop", 10, 1), seed=1))
-    try:
-        world = devices.session.world
-        ref = {n: ObjectRef(n, tuple(world.objects[n].pose()[0])) for n in world.objects}
-        wait(devices.arm.pick(target=ref["magnet_stick"]), timeout=60)
-        wait(
-            devices.arm.attach(
-                part=ref["steel_bowl_small"], handle=ref["magnet_stick"], attachment="magnetic"
-            ),
-            timeout=60,
-        )
-        up = Rotation.from_quat(world.objects["steel_bowl_small"].pose()[1]).apply([0, 0, 1])
+    with _built_in_scene("scoop", 1, "steel_bowl_small", "magnet_stick") as devices:
+        bowl = devices.session.world.objects["steel_bowl_small"]
+        up = Rotation.from_quat(bowl.pose()[1]).apply([0, 0, 1])
         tilt = float(np.degrees(np.arccos(np.clip(up[2], -1.0, 1.0))))
         print(f"bowl tilt after the lift: {tilt:.1f} degrees")
         assert tilt < 8.0
-    finally:
-        devices.close()
