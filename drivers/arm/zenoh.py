@@ -38,6 +38,7 @@ from drivers.zenoh_common.codec import (
     object_ref_to_wire,
     outcome_from_wire,
 )
+from drivers.zenoh_common.lease import LeasedClient
 from drivers.zenoh_common.session import (
     RemoteJob,
     client_arguments,
@@ -59,8 +60,13 @@ def _no_value(_reply: Reply) -> None:
     return None
 
 
-class ZenohArm(ZenohClient):
-    """An :class:`~drivers.arm.protocol.Arm` served by a device node over zenoh."""
+class ZenohArm(LeasedClient, ZenohClient):
+    """An :class:`~drivers.arm.protocol.Arm` served by a device node over zenoh.
+
+    ``connect()`` takes the node's lease (docs/protocol.md §4): while this client holds it
+    no other executive can command the arm, and if this process dies the node stops the
+    arm. Another executive's lease is a DeviceError with code ``lease_held``.
+    """
 
     kind = "arm"
     default_timeouts = DEFAULT_TIMEOUTS
@@ -104,6 +110,7 @@ class ZenohArm(ZenohClient):
             timeout_s=self.timeouts[operation],
             args=dict(args or {}),
             arrays=dict(arrays or {}),
+            controller=self.lease.controller(),
         )
         return self.link.request(
             request,
@@ -169,7 +176,7 @@ class ZenohArm(ZenohClient):
         self.link.fail_pending(
             lambda job: JobCancelled(description=f"{self._name}: {job.request.operation} (stopped)")
         )
-        self.link.send(Request(operation="stop", timeout_s=QUICK_TIMEOUT))
+        self.link.send(Request(operation="stop", timeout_s=QUICK_TIMEOUT, controller=self.lease.id))
 
 
 def create(settings: Mapping[str, Any], shared: SharedResources) -> ZenohArm:

@@ -21,6 +21,7 @@ from drivers.camera.protocol import CameraFrame
 from drivers.registry import SharedResources
 from drivers.zenoh_common.client import ZenohClient
 from drivers.zenoh_common.codec import Request, frame_from_wire
+from drivers.zenoh_common.lease import LeasedClient
 from drivers.zenoh_common.session import (
     RemoteJob,
     client_arguments,
@@ -29,15 +30,20 @@ from drivers.zenoh_common.session import (
 DEFAULT_TIMEOUTS: dict[str, float] = {"capture": 10.0}
 
 
-class ZenohCamera(ZenohClient):
-    """A :class:`~drivers.camera.protocol.Camera` served by a device node over zenoh."""
+class ZenohCamera(LeasedClient, ZenohClient):
+    """A :class:`~drivers.camera.protocol.Camera` served by a device node over zenoh
+    (``connect()`` takes the node's lease: one executive at a time)."""
 
     kind = "camera"
     default_timeouts = DEFAULT_TIMEOUTS
 
     def capture(self) -> RemoteJob[CameraFrame]:
         """Capture one frame of the workspace."""
-        request = Request(operation="capture", timeout_s=self.timeouts["capture"])
+        request = Request(
+            operation="capture",
+            timeout_s=self.timeouts["capture"],
+            controller=self.lease.controller(),
+        )
         return self.link.request(
             request,
             decode=lambda reply: frame_from_wire(reply.result, reply.arrays),

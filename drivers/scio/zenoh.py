@@ -35,6 +35,7 @@ from drivers.zenoh_common.codec import (
     reading_from_wire,
     scio_status_from_wire,
 )
+from drivers.zenoh_common.lease import LeasedClient
 from drivers.zenoh_common.session import (
     RemoteJob,
     client_arguments,
@@ -44,8 +45,9 @@ from scorers.errors import ConfigError
 DEFAULT_TIMEOUTS: dict[str, float] = {"white_reference": 20.0, "scan": 10.0}
 
 
-class ZenohScio(ZenohClient):
-    """A :class:`~drivers.scio.protocol.Scio` served by a device node over zenoh."""
+class ZenohScio(LeasedClient, ZenohClient):
+    """A :class:`~drivers.scio.protocol.Scio` served by a device node over zenoh
+    (``connect()`` takes the node's lease: one executive at a time)."""
 
     kind = "scio"
     default_timeouts = DEFAULT_TIMEOUTS
@@ -82,7 +84,11 @@ class ZenohScio(ZenohClient):
 
     def white_reference(self) -> RemoteJob[None]:
         """Calibrate on the white reference."""
-        request = Request(operation="white_reference", timeout_s=self.timeouts["white_reference"])
+        request = Request(
+            operation="white_reference",
+            timeout_s=self.timeouts["white_reference"],
+            controller=self.lease.controller(),
+        )
         return self.link.request(
             request,
             decode=lambda _reply: None,
@@ -98,6 +104,7 @@ class ZenohScio(ZenohClient):
             timeout_s=self.timeouts["scan"],
             args={"target": body},
             arrays=arrays,
+            controller=self.lease.controller(),
         )
         return self.link.request(
             request,

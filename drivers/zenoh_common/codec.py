@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import struct
+import sys
 import time
 import uuid
 from collections.abc import Mapping
@@ -67,9 +69,52 @@ _ALIGN = 8
 _WIRE_DTYPES = ("<f4", "<f8", "|i1", "<i2", "<i4", "<i8", "|u1", "<u2", "<u4", "<u8", "|b1")
 _FORBIDDEN_CHUNK = set("/*$?#")
 
+# Bounds on what a receiver accepts (docs/protocol.md §6, "Limits"). A node applies them
+# to every request before it does anything else; a client's replies are bounded by the
+# same structure rules (depth, dimensions) but not by size (a camera frame is large).
+#: Longest request id, operation name and controller id (ids are 32 hex digits).
+MAX_ID_CHARS = 64
+#: Deepest nesting of JSON objects and lists in an envelope.
+MAX_JSON_DEPTH = 32
+#: Most arrays one bulk frame may carry, and most dimensions one array may have.
+MAX_ARRAYS = 16
+MAX_DIMENSIONS = 8
+#: Most elements one array may announce (zero-length dimensions included in the count).
+MAX_ELEMENTS = 2**32
+# Characters of a request id or controller id (the ids clients make are hex).
+_ID = re.compile(r"[A-Za-z0-9_.:-]+")
+# Where a request id sits in the first bytes of a request (encode_request puts it third).
+_PEEK_ID = re.compile(rb'"request_id"\s*:\s*"([A-Za-z0-9_.:-]{1,64})"')
+
 
 class ProtocolError(InputError):
     """A message that does not follow docs/protocol.md (names the field and the reason)."""
+
+
+class LimitExceeded(ProtocolError):
+    """A message past one of the protocol's bounds: ``what`` is ``size`` over ``limit``.
+
+    A node answers it with error code ``too_large`` (fields ``what``, ``limit``, ``size``).
+    """
+
+    def __init__(self, what: str, *, limit: int, size: int) -> None:
+        super().__init__(f"{what} is {size}, more than the protocol allows ({limit})")
+        self.what = what
+        self.limit = limit
+        self.size = size
+
+
+def preview(value: Any, *, chars: int = 60) -> str:
+    """``repr(value)`` cut to ``chars`` characters: error messages never echo a whole input."""
+    text = repr(value)
+    return text if len(text) <= chars else f"{text[:chars]}... ({len(text)} characters)"
+
+
+def peek_request_id(payload: bytes) -> str:
+    """The request id near the start of a message that cannot be (or is not yet) decoded,
+    so that an error reply still reaches the request's sender; "unknown" if none is found."""
+    found = _PEEK_ID.search(payload[:512])
+    return found.group(1).decode("ascii") if found else "unknown"
 
 
 # -- key expressions -----------------------------------------------------------------------
@@ -119,6 +164,15 @@ class DeviceKeys:
     def command(self, operation: str) -> str:
         """The key a client queries to ask for ``operation``."""
         return f"{self.prefix}/cmd/{check_chunk(operation, what='operation')}"
+
+    @property
+    def controllers(self) -> str:
+        """What a node follows: the liveliness tokens of the executives that command it."""
+        return f"{self.prefix}/controller/*"
+
+    def controller(self, controller_id: str) -> str:
+        """The liveliness token an executive holds while it commands the device."""
+        return f"{self.prefix}/controller/{check_chunk(controller_id, what='controller id')}"
 
 
 # -- arrays and messages -------------------------------------------------------------------
@@ -198,8 +252,16 @@ def _dump_json(envelope: Mapping[str, Any]) -> bytes:
         raise ProtocolError(f"message cannot be encoded as JSON: {error}") from error
 
 
-def decode_message(payload: bytes) -> tuple[dict[str, Any], dict[str, BulkArray]]:
-    """The envelope and arrays of one message (JSON or bulk frame); ProtocolError if malformed."""
+def decode_message(
+    payload: bytes, *, max_bytes: int | None = None
+) -> tuple[dict[str, Any], dict[str, BulkArray]]:
+    """The envelope and arrays of one message (JSON or bulk frame); ProtocolError if malformed.
+
+    ``max_bytes`` bounds the whole message (LimitExceeded beyond it); the nesting depth,
+    the number of arrays and their dimensions are always bounded (see the limits above).
+    """
+    if max_bytes is not None and len(payload) > max_bytes:
+        raise LimitExceeded("the message's size in bytes", limit=max_bytes, size=len(payload))
     if payload[:4] == BULK_MAGIC:
         envelope, arrays = _decode_bulk(payload)
     else:
@@ -212,11 +274,29 @@ def _load_json(data: bytes, *, what: str) -> dict[str, Any]:
     try:
         value = json.loads(data.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        preview = bytes(data[:40])
-        raise ProtocolError(f"{what} is not JSON ({error}); starts with {preview!r}") from error
+        start = bytes(data[:40])
+        raise ProtocolError(f"{what} is not JSON ({error}); starts with {start!r}") from error
+    except RecursionError as error:  # nested deeper than the parser's own recursion limit
+        raise LimitExceeded(
+            f"the {what}'s JSON nesting depth", limit=MAX_JSON_DEPTH, size=sys.getrecursionlimit()
+        ) from error
     if not isinstance(value, dict):
         raise ProtocolError(f"{what} must be a JSON object, got {type(value).__name__}")
+    _check_depth(value, what=what)
     return value
+
+
+def _check_depth(value: Any, *, what: str) -> None:
+    """LimitExceeded if objects and lists nest deeper than MAX_JSON_DEPTH (iteratively)."""
+    stack: list[tuple[Any, int]] = [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if depth > MAX_JSON_DEPTH:
+            raise LimitExceeded(
+                f"the {what}'s JSON nesting depth", limit=MAX_JSON_DEPTH, size=depth
+            )
+        children = item.values() if isinstance(item, dict) else item
+        stack.extend((child, depth + 1) for child in children if isinstance(child, dict | list))
 
 
 def _check_schema(envelope: Mapping[str, Any]) -> None:
@@ -243,6 +323,10 @@ def _decode_bulk(payload: bytes) -> tuple[dict[str, Any], dict[str, BulkArray]]:
     headers = envelope.pop("arrays", None)
     if not isinstance(headers, list):
         raise ProtocolError("bulk frame envelope has no 'arrays' list")
+    if len(headers) > MAX_ARRAYS:
+        raise LimitExceeded(
+            "the bulk frame's number of arrays", limit=MAX_ARRAYS, size=len(headers)
+        )
     data = memoryview(payload)[end + _padding(end) :]
     arrays = {}
     for index, header in enumerate(headers):
@@ -269,26 +353,39 @@ def _decode_array(data: memoryview, header: Any, *, index: int) -> tuple[str, Bu
     if not isinstance(shape, list) or not all(
         isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape
     ):
-        raise ProtocolError(f"{where}: shape {shape!r} must be a list of non-negative integers")
+        raise ProtocolError(
+            f"{where}: shape {preview(shape)} must be a list of non-negative integers"
+        )
+    if len(shape) > MAX_DIMENSIONS:
+        raise LimitExceeded(
+            f"{where}: the number of dimensions", limit=MAX_DIMENSIONS, size=len(shape)
+        )
+    # Counted without the zeros: numpy refuses a shape like (0, 2**70) as too big.
+    elements = math.prod(max(n, 1) for n in shape)
+    if elements > MAX_ELEMENTS:
+        raise LimitExceeded(f"{where}: the number of elements", limit=MAX_ELEMENTS, size=elements)
     dtype = np.dtype(dtype_text)
     expected = math.prod(shape) * dtype.itemsize
     offset, nbytes = header.get("offset"), header.get("nbytes")
     if not isinstance(offset, int) or not isinstance(nbytes, int) or nbytes != expected:
         raise ProtocolError(
-            f"{where}: {nbytes!r} bytes at offset {offset!r} do not hold shape {shape} of "
-            f"{dtype_text} ({expected} bytes)"
+            f"{where}: {preview(nbytes)} bytes at offset {preview(offset)} do not hold shape "
+            f"{shape} of {dtype_text} ({expected} bytes)"
         )
     if offset < 0 or offset % _ALIGN or offset + nbytes > len(data):
         raise ProtocolError(
             f"{where}: bytes {offset}..{offset + nbytes} lie outside the frame's "
             f"{len(data)}-byte data region or are not {_ALIGN}-byte aligned"
         )
-    values = np.frombuffer(data[offset : offset + nbytes], dtype=dtype).reshape(shape)
+    try:
+        values = np.frombuffer(data[offset : offset + nbytes], dtype=dtype).reshape(shape)
+    except ValueError as error:  # a shape numpy cannot make, whatever the bounds allow
+        raise ProtocolError(f"{where}: shape {shape} cannot be made: {error}") from error
     frame, stamp = header.get("frame"), header.get("timestamp")
     if frame is not None and not isinstance(frame, str):
-        raise ProtocolError(f"{where}: frame must be a string or null, got {frame!r}")
+        raise ProtocolError(f"{where}: frame must be a string or null, got {preview(frame)}")
     if stamp is not None and not isinstance(stamp, int | float):
-        raise ProtocolError(f"{where}: timestamp must be a number or null, got {stamp!r}")
+        raise ProtocolError(f"{where}: timestamp must be a number or null, got {preview(stamp)}")
     # A native-endian copy: the caller owns it and the zenoh buffer can go.
     native = values.astype(dtype.newbyteorder("="), copy=True)
     return name, BulkArray(data=native, frame=frame, timestamp=stamp)
@@ -312,6 +409,8 @@ class Request:
     args: Mapping[str, Any] = field(default_factory=dict)
     arrays: Mapping[str, BulkArray] = field(default_factory=dict)
     sent_at: float = field(default_factory=time.time)
+    #: The sending executive's controller id (its lease token, docs/protocol.md §4), or None.
+    controller: str | None = None
 
 
 @dataclass(frozen=True)
@@ -353,30 +452,51 @@ def encode_request(request: Request) -> bytes:
         "sent_at": request.sent_at,
         "args": dict(request.args),
     }
+    if request.controller is not None:
+        envelope["controller"] = request.controller
     return encode_message(envelope, request.arrays)
 
 
-def decode_request(payload: bytes) -> Request:
-    """A request from its message; ProtocolError if it is not one."""
-    envelope, arrays = decode_message(payload)
+def decode_request(payload: bytes, *, max_bytes: int | None = None) -> Request:
+    """A request from its message; ProtocolError if it is not one (LimitExceeded past a bound)."""
+    envelope, arrays = decode_message(payload, max_bytes=max_bytes)
     _expect_kind(envelope, "request")
     timeout = envelope.get("timeout_s")
     if timeout is not None and (
-        not isinstance(timeout, int | float) or isinstance(timeout, bool) or not timeout > 0
+        not isinstance(timeout, int | float)
+        or isinstance(timeout, bool)
+        or not 0 < timeout < math.inf
     ):
-        raise ProtocolError(f"request timeout_s must be a positive number or null, got {timeout!r}")
+        raise ProtocolError(
+            f"request timeout_s must be a positive number or null, got {preview(timeout)}"
+        )
     args = envelope.get("args", {})
     if not isinstance(args, dict):
         raise ProtocolError(f"request args must be an object, got {type(args).__name__}")
     sent_at = envelope.get("sent_at", 0.0)
+    controller = envelope.get("controller")
     return Request(
-        operation=_text(envelope, "operation"),
-        request_id=_text(envelope, "request_id"),
+        operation=_identifier(envelope, "operation"),
+        request_id=_identifier(envelope, "request_id"),
         timeout_s=None if timeout is None else float(timeout),
         args=args,
         arrays=arrays,
         sent_at=float(sent_at) if isinstance(sent_at, int | float) else 0.0,
+        controller=None if controller is None else _identifier(envelope, "controller"),
     )
+
+
+def _identifier(envelope: Mapping[str, Any], key: str) -> str:
+    """A request id, operation or controller id: 1 to MAX_ID_CHARS of ``[A-Za-z0-9_.:-]``."""
+    value = envelope.get(key)
+    if isinstance(value, str) and len(value) > MAX_ID_CHARS:
+        raise LimitExceeded(f"the length of {key!r}", limit=MAX_ID_CHARS, size=len(value))
+    if not isinstance(value, str) or not _ID.fullmatch(value):
+        raise ProtocolError(
+            f"field {key!r} must be a non-empty string of at most {MAX_ID_CHARS} letters, "
+            f"digits or '_.:-', got {preview(value)}"
+        )
+    return value
 
 
 def encode_reply(reply: Reply) -> bytes:
@@ -439,7 +559,7 @@ def _expect_kind(envelope: Mapping[str, Any], kind: str) -> None:
 def _text(envelope: Mapping[str, Any], key: str) -> str:
     value = envelope.get(key)
     if not isinstance(value, str) or not value:
-        raise ProtocolError(f"field {key!r} must be a non-empty string, got {value!r}")
+        raise ProtocolError(f"field {key!r} must be a non-empty string, got {preview(value)}")
     return value
 
 
@@ -459,6 +579,9 @@ ERROR_CODES = (
     "bad_request",
     "unknown_operation",
     "internal",
+    "too_large",
+    "busy",
+    "lease_held",
 )
 
 
@@ -546,7 +669,7 @@ def _floats(value: Any, *, what: str, length: int | None = None) -> tuple[float,
     if not isinstance(value, list | tuple) or not all(
         isinstance(v, int | float) and not isinstance(v, bool) for v in value
     ):
-        raise ProtocolError(f"{what} must be a list of numbers, got {value!r}")
+        raise ProtocolError(f"{what} must be a list of numbers, got {preview(value)}")
     if length is not None and len(value) != length:
         raise ProtocolError(f"{what} must hold {length} numbers, got {len(value)}")
     return tuple(float(v) for v in value)
@@ -571,7 +694,7 @@ def object_ref_to_wire(ref: ObjectRef, *, slot: str) -> tuple[dict[str, Any], di
 def object_ref_from_wire(body: Any, arrays: Mapping[str, BulkArray], *, slot: str) -> ObjectRef:
     """The object reference in ``args[slot]``."""
     if not isinstance(body, dict):
-        raise ProtocolError(f"argument {slot!r} must be an object reference, got {body!r}")
+        raise ProtocolError(f"argument {slot!r} must be an object reference, got {preview(body)}")
     name = _text(body, "name")
     centroid = body.get("centroid")
     centroid_value = None
@@ -581,7 +704,9 @@ def object_ref_from_wire(body: Any, arrays: Mapping[str, BulkArray], *, slot: st
     reference = body.get("points")
     if reference is not None:
         if reference not in arrays:
-            raise ProtocolError(f"{slot}.points names array {reference!r}, which is not attached")
+            raise ProtocolError(
+                f"{slot}.points names array {preview(reference)}, which is not attached"
+            )
         points = arrays[reference].data
         if points.ndim != 2 or points.shape[1] != 3:
             raise ProtocolError(f"{slot}.points must be (N, 3), got shape {points.shape}")
@@ -596,11 +721,11 @@ def attach_points_to_wire(points: tuple[AttachPoint, ...]) -> list[dict[str, Any
 def attach_points_from_wire(value: Any) -> tuple[AttachPoint, ...]:
     """Attach points from JSON."""
     if not isinstance(value, list):
-        raise ProtocolError(f"attach points must be a list, got {value!r}")
+        raise ProtocolError(f"attach points must be a list, got {preview(value)}")
     result = []
     for index, item in enumerate(value):
         if not isinstance(item, dict):
-            raise ProtocolError(f"attach point #{index} must be an object, got {item!r}")
+            raise ProtocolError(f"attach point #{index} must be an object, got {preview(item)}")
         point = _floats(item.get("point"), what=f"attach point #{index}", length=3)
         result.append(AttachPoint(object=_text(item, "object"), point=point))  # type: ignore[arg-type]
     return tuple(result)

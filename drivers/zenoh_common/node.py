@@ -15,6 +15,23 @@
 Calls into the device are serialised by one lock (the mock backends are not
 thread-safe, and a real driver need not be). :class:`NodeFaults` injects protocol
 faults for hardware-in-the-loop tests (a held reply, a reply to the wrong request).
+
+Safety and bounds (docs/protocol.md §4 and §5):
+
+- **one controller at a time**: an executive holds a liveliness token
+  ``.../controller/<id>`` and names its id in every request; the first one to command
+  the node holds its *lease*, and every other executive's motion, scan, capture or
+  ``lease`` request is refused with ``lease_held`` while that token lives;
+- **dead-man stop**: when the lease holder's token goes away (its process died, its
+  session closed, its link's zenoh lease expired), or, with ``deadman_timeout``, when it
+  sent nothing for that long, the node stops the arm, cancels the holder's operations and
+  frees the lease;
+- **bounded work**: queries are served by two bounded pools of worker threads (one for the
+  operations that wait for a job, one for the immediate ones, so that ``stop`` and ``cancel``
+  are served while motions run); a query arriving when its pool is full is refused at once
+  with ``busy``; a request larger than ``max_request_bytes`` or past the codec's limits
+  (ids, JSON depth, array dimensions) is refused with ``too_large``; anything a request
+  makes go wrong is answered (``bad_request`` or ``internal``), never left unanswered.
 """
 
 from __future__ import annotations
@@ -22,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import queue
 import threading
 import time
 from collections import deque
@@ -41,13 +59,13 @@ from drivers.zenoh_common.codec import (
     BulkArray,
     DeviceKeys,
     ErrorReply,
+    LimitExceeded,
     ProtocolError,
     Reply,
     Request,
     WireError,
     arm_state_to_wire,
     attach_points_from_wire,
-    decode_message,
     decode_request,
     encode_error,
     encode_message,
@@ -56,6 +74,8 @@ from drivers.zenoh_common.codec import (
     frame_to_wire,
     object_ref_from_wire,
     outcome_to_wire,
+    peek_request_id,
+    preview,
     reading_to_wire,
     scio_status_to_wire,
 )
@@ -66,6 +86,23 @@ _log = logging.getLogger(__name__)
 Encoded = tuple[dict[str, Any], dict[str, BulkArray]]
 _MAX_POLL = 0.01
 _KEEP = 1000
+#: Largest request a node reads, in bytes. A pick's target cloud of 100k points is 2.4 MB,
+#: an attach carries two clouds; the camera's frames travel in replies, not requests.
+MAX_REQUEST_BYTES = 8 * 2**20
+#: Worker threads for operations that wait for a job (one runs per motion, scan or capture
+#: in progress; an executive has at most one per device), and for immediate operations.
+JOB_WORKERS = 8
+QUICK_WORKERS = 4
+# A worker idle this long exits (the pool grows again on demand).
+_WORKER_IDLE = 2.0
+# How long a request naming a controller waits for that controller's token to be seen
+# (the token and the first query travel separately and may arrive in either order).
+LEASE_WAIT = 2.0
+# Operations every kind of node answers itself.
+_GENERIC = ("describe", "cancel", "lease", "heartbeat")
+# Operations that need no lease: reading, cancelling a request one knows the id of, and
+# stopping the arm (a stop from anyone is obeyed: it only ever makes the arm safer).
+_OPEN = ("describe", "cancel", "stop", "state", "status")
 _BULK_ENCODING = zenoh.Encoding.APPLICATION_OCTET_STREAM.with_schema("macgyver-bulk/1")
 
 
@@ -193,6 +230,89 @@ class _Active:
     job: Job[Any]
 
 
+class _WorkerPool:
+    """At most ``size`` daemon threads running submitted calls; refuses work when full.
+
+    Threads start on demand and exit after ``idle`` seconds without work, so a burst
+    costs at most ``size`` threads, given back afterwards. Daemon threads: a device that
+    hangs never keeps the process from exiting.
+    """
+
+    def __init__(self, name: str, size: int, *, idle: float = _WORKER_IDLE) -> None:
+        if size < 1:
+            raise ConfigError(f"{name}: a worker pool needs at least one thread, got {size}")
+        self.name = name
+        self.size = size
+        self.idle = idle
+        self._lock = threading.Lock()
+        self._queue: queue.SimpleQueue[tuple[Callable[..., None], tuple[Any, ...]] | None] = (
+            queue.SimpleQueue()
+        )
+        self._threads: set[threading.Thread] = set()
+        self._in_flight = 0
+        self._closed = False
+        #: The most threads alive at once, and how many submissions were refused.
+        self.peak_threads = 0
+        self.refused = 0
+
+    def submit(self, work: Callable[..., None], *args: Any) -> bool:
+        """Run ``work(*args)`` on a worker; False (nothing runs) when all are busy or closed."""
+        with self._lock:
+            if self._closed or self._in_flight >= self.size:
+                self.refused += 1
+                return False
+            self._in_flight += 1
+            if len(self._threads) < self._in_flight:
+                thread = threading.Thread(target=self._work, name=self.name, daemon=True)
+                self._threads.add(thread)
+                thread.start()
+                self.peak_threads = max(self.peak_threads, len(self._threads))
+            self._queue.put((work, args))
+        return True
+
+    def _work(self) -> None:
+        me = threading.current_thread()
+        while True:
+            try:
+                item = self._queue.get(timeout=self.idle)
+            except queue.Empty:
+                with self._lock:
+                    # Exit only when no queued call is counting on this thread.
+                    if len(self._threads) > self._in_flight or self._closed:
+                        self._threads.discard(me)
+                        return
+                continue
+            if item is None:
+                with self._lock:
+                    self._threads.discard(me)
+                return
+            work, args = item
+            try:
+                work(*args)
+            except Exception:  # a worker must survive anything one call does
+                _log.exception("%s: a call failed", self.name)
+            finally:
+                with self._lock:
+                    self._in_flight -= 1
+
+    def close(self, *, timeout: float) -> None:
+        """Refuse new work, let the workers finish what they run, and join them."""
+        with self._lock:
+            self._closed = True
+            threads = list(self._threads)
+        for _ in threads:
+            self._queue.put(None)
+        end = time.monotonic() + timeout
+        for thread in threads:
+            thread.join(timeout=max(0.0, end - time.monotonic()))
+
+    @property
+    def threads(self) -> int:
+        """Worker threads alive now."""
+        with self._lock:
+            return len(self._threads)
+
+
 class DeviceNode:
     """Serves one device on ``macgyver/<robot>/<kind>``; :meth:`start`, then :meth:`close`.
 
@@ -202,6 +322,13 @@ class DeviceNode:
     running job is first looked at (the interval doubles up to 10 ms for a long one).
     ``lock`` serialises calls into the device; nodes whose devices share one world (the
     simulator's arm, camera and SCiO) share one lock.
+
+    Bounds: ``max_request_bytes`` (larger requests are refused with ``too_large``),
+    ``workers`` and ``quick_workers`` (the two pools' sizes; a query beyond them is refused
+    with ``busy``). ``deadman_timeout``: seconds the lease holder may stay silent before
+    the node stops the arm (None: only the loss of its liveliness token counts; the client
+    sends a heartbeat three times per timeout). ``lease_wait``: how long a request waits
+    for its controller's token to be seen.
     """
 
     def __init__(
@@ -217,6 +344,11 @@ class DeviceNode:
         poll: float = 0.001,
         faults: NodeFaults | None = None,
         lock: threading.RLock | None = None,
+        max_request_bytes: int = MAX_REQUEST_BYTES,
+        workers: int = JOB_WORKERS,
+        quick_workers: int = QUICK_WORKERS,
+        deadman_timeout: float | None = None,
+        lease_wait: float = LEASE_WAIT,
     ) -> None:
         self.session = session
         self.device = device
@@ -234,11 +366,31 @@ class DeviceNode:
         self._closing = threading.Event()
         self._active: dict[str, _Active] = {}
         self._active_lock = threading.Lock()
-        self._threads: set[threading.Thread] = set()
+        if deadman_timeout is not None and not deadman_timeout > 0:
+            raise ConfigError(f"deadman_timeout must be positive seconds, got {deadman_timeout}")
+        self.max_request_bytes = max_request_bytes
+        self.deadman_timeout = deadman_timeout
+        self.lease_wait = lease_wait
+        self._quick = {*_GENERIC, *(name for name, op in self.operations.items() if not op.job)}
+        self.job_pool = _WorkerPool(f"{self.keys.prefix} worker", workers)
+        self.quick_pool = _WorkerPool(f"{self.keys.prefix} quick worker", quick_workers)
+        # The lease: the controllers whose tokens are seen, the holder, when it was last heard.
+        self._lease = threading.Condition()
+        self._controllers: set[str] = set()
+        self._holder: str | None = None
+        self._held_since = 0.0
+        self._last_heard = 0.0
+        #: Why the node stopped the arm for a vanished executive (one line each), for tests.
+        self.dead_man_stops: list[str] = []
         self._token: zenoh.LivelinessToken | None = None
         self._queryable: Any = None
+        self._controller_subscriber: Any = None
         self._publisher: zenoh.Publisher | None = None
+        # A put() holds the publisher while zenoh sends; undeclare() must not run meanwhile
+        # (pyo3: "RuntimeError: Already borrowed").
+        self._publish_lock = threading.Lock()
         self._state_thread: threading.Thread | None = None
+        self._watch_thread: threading.Thread | None = None
         self._last_state: dict[str, Any] | None = None
         self._last_published = 0.0
         # The latest requests and answers, for tests and logs.
@@ -261,12 +413,16 @@ class DeviceNode:
     # -- lifecycle -------------------------------------------------------------------------
 
     def start(self) -> DeviceNode:
-        """Connect the device, declare the queryable and publisher, then the token."""
+        """Connect the device, follow the controllers, declare the queryable and publisher,
+        then the token."""
         self.device.connect()
         self._publisher = self.session.declare_publisher(
             self.keys.state,
             encoding=zenoh.Encoding.APPLICATION_JSON,
             congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        self._controller_subscriber = self.session.liveliness().declare_subscriber(
+            self.keys.controllers, zenoh.handlers.Callback(self._on_controller), history=True
         )
         self._queryable = self.session.declare_queryable(
             self.keys.commands, zenoh.handlers.Callback(self._on_query)
@@ -276,26 +432,42 @@ class DeviceNode:
             target=self._state_loop, name=f"{self.keys.prefix} state", daemon=True
         )
         self._state_thread.start()
+        if self.deadman_timeout is not None:
+            self._watch_thread = threading.Thread(
+                target=self._watch_holder, name=f"{self.keys.prefix} dead-man", daemon=True
+            )
+            self._watch_thread.start()
         self._token = self.session.liveliness().declare_token(self.keys.alive)
         self.started = True
         _log.info("serving %s (%s) on %s", self.name, self.kind, self.keys.prefix)
         return self
 
     def close(self) -> None:
-        """Withdraw the token first, then stop serving; cancel running jobs. Idempotent."""
+        """Withdraw the token first, then stop serving; cancel running jobs. Idempotent.
+
+        Safe while queries run: no new query is taken once the queryable is gone, the
+        workers see the node closing and drop their queries, and the publisher is
+        undeclared only once no put() holds it.
+        """
         if self._closing.is_set():
             return
         self._closing.set()
-        for entity in (self._token, self._queryable, self._publisher):
+        for entity in (self._token, self._queryable, self._controller_subscriber):
             if entity is None:
                 continue
             # A ZError: the session was closed under the node (a simulated crash).
             with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
-        if self._state_thread is not None:
-            self._state_thread.join(timeout=2.0)
-        for thread in list(self._threads):
-            thread.join(timeout=1.0)
+        for thread in (self._state_thread, self._watch_thread):
+            if thread is not None:
+                thread.join(timeout=2.0)
+        self.quick_pool.close(timeout=2.0)
+        self.job_pool.close(timeout=2.0)
+        with self._publish_lock:
+            publisher, self._publisher = self._publisher, None
+            if publisher is not None:
+                with contextlib.suppress(zenoh.ZError):
+                    publisher.undeclare()
         with self._active_lock:
             active = list(self._active.values())
         with self._device_lock:
@@ -316,11 +488,6 @@ class DeviceNode:
     def _publish_state(self, *, force: bool = False) -> None:
         with self._device_lock:
             state = device_state(self.kind, self.device, connected=not self._closing.is_set())
-        now = time.monotonic()
-        due = now - self._last_published >= self.heartbeat
-        if not (force or due or state != self._last_state) or self._publisher is None:
-            return
-        self._last_state, self._last_published = state, now
         envelope = {
             "schema": SCHEMA,
             "kind": "state",
@@ -329,55 +496,97 @@ class DeviceNode:
             "time": time.time(),
             "state": state,
         }
-        with contextlib.suppress(zenoh.ZError):  # closing
-            self._publisher.put(encode_message(envelope))
+        with self._publish_lock:
+            now = time.monotonic()
+            due = now - self._last_published >= self.heartbeat
+            if not (force or due or state != self._last_state) or self._publisher is None:
+                return
+            self._last_state, self._last_published = state, now
+            with contextlib.suppress(zenoh.ZError):  # the session closed under the node
+                self._publisher.put(encode_message(envelope))
 
     # -- commands --------------------------------------------------------------------------
 
     def _on_query(self, query: zenoh.Query) -> None:
-        # Never block zenoh's callback: every query gets its own thread.
-        thread = threading.Thread(
-            target=self._serve, args=(query,), name=f"{self.keys.prefix} {query.key_expr}"
-        )
-        thread.daemon = True
-        self._threads.add(thread)
-        thread.start()
+        # Never block zenoh's callback: hand the query to a worker, or refuse it at once.
+        operation = str(query.key_expr).rsplit("/", 1)[-1]
+        size = len(query.payload) if query.payload is not None else 0
+        if size > self.max_request_bytes:
+            head = query.payload.to_bytes()[:512] if query.payload is not None else b""
+            error = LimitExceeded(
+                "the request's size in bytes", limit=self.max_request_bytes, size=size
+            )
+            self._refuse(query, _limit_reply(peek_request_id(head), operation, error))
+            return
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        pool = self.quick_pool if operation in self._quick else self.job_pool
+        if not pool.submit(self._serve, query, operation, payload):
+            detail = (
+                f"the {self.kind} node is serving {pool.size} requests of this kind already; "
+                "send it again once one has been answered"
+            )
+            busy = ErrorReply(
+                peek_request_id(payload),
+                operation,
+                WireError(
+                    "busy",
+                    f"{self.keys.prefix} is busy: {detail}",
+                    {"detail": detail, "workers": pool.size},
+                ),
+            )
+            self._refuse(query, busy)
 
-    def _serve(self, query: zenoh.Query) -> None:
+    def _refuse(self, query: zenoh.Query, answer: ErrorReply) -> None:
+        """Answer from zenoh's callback (nothing was started) and end the query."""
+        if not self._closing.is_set():
+            self._send(query, answer)
+        with contextlib.suppress(Exception):
+            query.drop()
+
+    def _serve(self, query: zenoh.Query, operation: str, payload: bytes) -> None:
         if self._closing.is_set():  # no answer from a node that is going away
             query.drop()
             return
         try:
-            answer = self._answer(query)
-            if answer is not None:
+            try:
+                answer = self._answer(query, operation, payload)
+            except Exception as error:  # the node must survive anything one request does
+                _log.exception("%s: request failed: %s", self.keys.prefix, error)
+                answer = ErrorReply(peek_request_id(payload), operation, error_to_wire(error))
+            if answer is not None and not self._closing.is_set():
                 self._send(query, answer)
-        except Exception as error:  # the node must survive anything one request does
-            _log.exception("%s: request failed: %s", self.keys.prefix, error)
         finally:
             with contextlib.suppress(Exception):
                 query.drop()
-            self._threads.discard(threading.current_thread())
 
-    def _answer(self, query: zenoh.Query) -> Reply | ErrorReply | None:
-        operation = str(query.key_expr).rsplit("/", 1)[-1]
-        payload = query.payload.to_bytes() if query.payload is not None else b""
+    def _answer(
+        self, query: zenoh.Query, operation: str, payload: bytes
+    ) -> Reply | ErrorReply | None:
         try:
-            request = decode_request(payload)
+            request = decode_request(payload, max_bytes=self.max_request_bytes)
+        except LimitExceeded as error:
+            return _limit_reply(peek_request_id(payload), operation, error)
         except ProtocolError as error:
-            return _error_reply(_request_id_of(payload), operation, "bad_request", str(error))
+            return _error_reply(peek_request_id(payload), operation, "bad_request", str(error))
         self.requests.append(request)
         if request.operation != operation:
-            detail = f"request names {request.operation!r} but was sent to {query.key_expr}"
+            detail = f"request names {preview(request.operation)} but was sent to {query.key_expr}"
             return _error_reply(request.request_id, operation, "bad_request", detail)
         if operation == "describe":
             return Reply(request.request_id, operation, self.describe())
         if operation == "cancel":
             return Reply(request.request_id, operation, {"cancelled": self._cancel(request)})
         spec = self.operations.get(operation)
-        if spec is None:
-            known = ", ".join(sorted({*self.operations, "describe", "cancel"}))
+        if spec is None and operation not in _GENERIC:
+            known = ", ".join(sorted({*self.operations, *_GENERIC}))
             detail = f"the {self.kind} node has no operation {operation!r} (it has {known})"
             return _error_reply(request.request_id, operation, "unknown_operation", detail)
+        if operation not in _OPEN:
+            refused = self._admit(request)
+            if refused is not None:
+                return refused
+        if spec is None:  # lease, heartbeat: admitted, so the lease is the caller's
+            return Reply(request.request_id, operation, self._lease_terms())
         try:
             with self._device_lock:
                 value = spec.run(self.device, request)
@@ -433,6 +642,108 @@ class DeviceNode:
                 # A motion past its deadline is not left running: stop the arm.
                 self.device.stop()
 
+    # -- the controller lease and the dead-man stop ------------------------------------------
+
+    def _on_controller(self, sample: zenoh.Sample) -> None:
+        controller = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._lease:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._controllers.add(controller)
+                self._lease.notify_all()
+                return
+            self._controllers.discard(controller)
+            holder = self._holder
+        if controller == holder:
+            reason = (
+                f"the executive holding the lease went away (its liveliness token "
+                f"{self.keys.controller(controller)} was lost)"
+            )
+            # Off zenoh's callback thread: stopping takes the device lock.
+            threading.Thread(target=self._dead_man, args=(controller, reason), daemon=True).start()
+
+    def _admit(self, request: Request) -> ErrorReply | None:
+        """None if ``request``'s controller holds the lease (taking it when it is free)."""
+        controller = request.controller
+        if controller is None:
+            detail = (
+                f"{request.operation} needs the node's lease: name a controller id in the "
+                f"request and hold the liveliness token {self.keys.controller('<id>')} "
+                "(docs/protocol.md §4)"
+            )
+            return _error_reply(request.request_id, request.operation, "bad_request", detail)
+        with self._lease:
+            if self._holder is None:
+                seen = self._lease.wait_for(
+                    lambda: controller in self._controllers or self._holder is not None,
+                    timeout=self.lease_wait,
+                )
+                if self._holder is None:
+                    if not seen or controller not in self._controllers:
+                        detail = (
+                            f"controller {controller} holds no liveliness token at "
+                            f"{self.keys.controller(controller)} (declare it before commanding)"
+                        )
+                        return _error_reply(
+                            request.request_id, request.operation, "bad_request", detail
+                        )
+                    self._holder, self._held_since = controller, time.monotonic()
+                    _log.info("%s: leased to controller %s", self.keys.prefix, controller)
+            if self._holder != controller:
+                held = time.monotonic() - self._held_since
+                detail = (
+                    f"the {self.kind} node at {self.keys.prefix} already serves another "
+                    f"executive (controller {self._holder}, for {held:.1f} s); one executive "
+                    "commands a device at a time: wait for that run to end, or stop it"
+                )
+                fields = {"detail": detail, "holder": self._holder, "held_s": round(held, 3)}
+                return ErrorReply(
+                    request.request_id,
+                    request.operation,
+                    WireError("lease_held", f"{self.keys.prefix} is leased: {detail}", fields),
+                )
+            self._last_heard = time.monotonic()
+        return None
+
+    def _lease_terms(self) -> dict[str, Any]:
+        """What ``lease`` and ``heartbeat`` answer: the holder and the heartbeat it owes."""
+        with self._lease:
+            return {"controller": self._holder, "deadman_timeout_s": self.deadman_timeout}
+
+    def _watch_holder(self) -> None:
+        assert self.deadman_timeout is not None
+        period = min(self.deadman_timeout / 4, 0.1)
+        while not self._closing.wait(period):
+            with self._lease:
+                holder = self._holder
+                silent = time.monotonic() - self._last_heard
+            if holder is not None and silent > self.deadman_timeout:
+                reason = (
+                    f"the executive holding the lease (controller {holder}) sent nothing for "
+                    f"{silent:.2f} s (deadman_timeout {self.deadman_timeout:.2f} s)"
+                )
+                self._dead_man(holder, reason)
+
+    def _dead_man(self, holder: str, reason: str) -> None:
+        """Stop the arm and cancel the vanished holder's operations; free the lease."""
+        with self._lease:
+            if self._holder != holder:
+                return
+            self._holder = None
+        with self._active_lock:
+            running = [e for e in self._active.values() if e.request.controller == holder]
+        with self._device_lock:
+            if self.kind == "arm" and not self._closing.is_set():
+                self.device.stop()  # first: nothing the executive started keeps moving
+            for entry in running:
+                entry.job.cancel()
+        self.dead_man_stops.append(reason)
+        _log.warning(
+            "%s: dead-man stop: %s; %d operation(s) cancelled, the lease is free",
+            self.keys.prefix,
+            reason,
+            len(running),
+        )
+
     def _cancel(self, request: Request) -> bool:
         target = request.args.get("request_id")
         with self._active_lock:
@@ -467,7 +778,7 @@ class DeviceNode:
             "kind": self.kind,
             "name": self.name,
             "schema": SCHEMA,
-            "operations": sorted({*self.operations, "describe", "cancel"}),
+            "operations": sorted({*self.operations, *_GENERIC}),
         }
 
 
@@ -485,14 +796,9 @@ def _with_request_id(answer: Reply | ErrorReply, request_id: str) -> Reply | Err
     return Reply(request_id, answer.operation, answer.result, answer.arrays)
 
 
-def _request_id_of(payload: bytes) -> str:
-    """The request id of a message the node cannot read, if it can find one."""
-    try:
-        envelope, _ = decode_message(payload)
-    except ProtocolError:
-        return "unknown"
-    value = envelope.get("request_id")
-    return value if isinstance(value, str) and value else "unknown"
+def _limit_reply(request_id: str, operation: str, error: LimitExceeded) -> ErrorReply:
+    fields = {"detail": str(error), "what": error.what, "limit": error.limit, "size": error.size}
+    return ErrorReply(request_id, operation, WireError("too_large", str(error), fields))
 
 
 def serve(
