@@ -5,7 +5,13 @@ Every command that talks zenoh takes the same flags (:func:`add_zenoh_flags`):
 ``--zenoh-config FILE`` and ``--robot NAME`` (default ``sim``). Peers are configured
 explicitly (e.g. ``tcp/127.0.0.1:7447``); multicast scouting stays off unless the
 config file or ``--multicast-scouting`` asks for it, so two robots on one network
-never find each other by accident.
+never find each other by accident. A flag overrides the file only when it is given.
+
+Nothing listens beyond this machine unless asked: a session listens where ``--listen``
+or the configuration file says, and otherwise nowhere when it connects somewhere, or on
+``tcp/127.0.0.1`` (a free port) when it does not (zenoh's own default for a peer is
+every interface). TLS with client certificates and access-control rules come from the
+configuration file (docs/security.md, examples/security/).
 
 :class:`DeviceLink` is the client side of docs/protocol.md for one device: it follows
 the node's liveliness token, keeps the latest published state, and sends commands as
@@ -19,8 +25,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import ipaddress
 import json
 import logging
+import re
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -53,6 +61,8 @@ DEFAULT_ROBOT = "sim"
 #: Where ``serve-sim`` listens and ``run --backend hardware`` connects unless told otherwise.
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client")
+#: Where a session that connects nowhere listens unless told otherwise: loopback only.
+LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
 #: Key of the shared zenoh session in :class:`~drivers.registry.SharedResources`.
 SESSION_RESOURCE = "zenoh.session"
 # A lost peer is retried quickly: a restarted device node is back within a second.
@@ -71,25 +81,32 @@ class ZenohOptions:
 
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
-    mode: str = "peer"
+    #: None: the configuration file's mode, else peer (a flag overrides only when given).
+    mode: str | None = None
     config_file: str | None = None
     robot: str = DEFAULT_ROBOT
     multicast_scouting: bool = False
+    #: The flag (or setting) that names ``listen``, for error messages ("--monitor-listen").
+    listen_flag: str = "--listen"
+    #: Where to listen when neither ``listen`` nor the file says (a command's well-known
+    #: endpoint, e.g. the executive's monitoring one); empty: see :func:`build_config`.
+    fallback_listen: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
+        if self.mode is not None and self.mode not in MODES:
             raise ConfigError(f"zenoh mode {self.mode!r} is not one of {', '.join(MODES)}")
         check_chunk(self.robot, what="robot name")
-        for endpoint in (*self.connect, *self.listen):
+        for endpoint in (*self.connect, *self.listen, *self.fallback_listen):
             _check_endpoint(endpoint)
-        if self.mode == "client" and not self.connect:
+        if self.mode == "client" and not self.connect and not self.config_file:
             raise ConfigError(
                 "zenoh client mode needs --connect ENDPOINT (the router or peer to talk through)"
             )
 
     def describe(self) -> str:
         """One line for logs and error messages."""
-        parts = [f"mode {self.mode}", f"robot {self.robot}"]
+        mode = self.mode or ("as configured" if self.config_file else "peer")
+        parts = [f"mode {mode}", f"robot {self.robot}"]
         if self.connect:
             parts.append("connect " + ", ".join(self.connect))
         if self.listen:
@@ -123,16 +140,22 @@ def add_zenoh_flags(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="EP",
         default=None,
-        help="zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        help="zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable); by default "
+        "nothing listens beyond loopback: listening on another address (tcp/0.0.0.0:7447) "
+        "lets anyone who reaches it in, unless --zenoh-config sets TLS and access control",
     )
     group.add_argument(
-        "--mode", choices=MODES, default="peer", help="zenoh session mode (default: peer)"
+        "--mode",
+        choices=MODES,
+        default=None,
+        help="zenoh session mode (default: the --zenoh-config file's, else peer)",
     )
     group.add_argument(
         "--zenoh-config",
         metavar="FILE",
         default=None,
-        help="zenoh JSON5 configuration file; the flags above override it",
+        help="zenoh JSON5 configuration file (TLS, access control: docs/security.md); "
+        "the flags above override it when they are given",
     )
     group.add_argument(
         "--robot",
@@ -153,7 +176,8 @@ def options_from_args(
     default_connect: Sequence[str] = (),
     default_listen: Sequence[str] = (),
 ) -> ZenohOptions:
-    """Options from parsed flags; the command's defaults apply when neither endpoint is given."""
+    """Options from parsed flags; the command's defaults apply when neither endpoint is given
+    and no configuration file is (the file's own endpoints win over the defaults)."""
     connect = tuple(args.connect or ())
     listen = tuple(args.listen or ())
     if not connect and not listen and not args.zenoh_config:
@@ -161,7 +185,7 @@ def options_from_args(
     return ZenohOptions(
         connect=connect,
         listen=listen,
-        mode=args.mode,
+        mode=getattr(args, "mode", None),
         config_file=args.zenoh_config,
         robot=args.robot,
         multicast_scouting=bool(getattr(args, "multicast_scouting", False)),
@@ -185,7 +209,7 @@ def options_from_settings(settings: Mapping[str, Any], *, where: str) -> ZenohOp
     return ZenohOptions(
         connect=endpoints("connect"),
         listen=endpoints("listen"),
-        mode=str(settings.get("mode", "peer")),
+        mode=None if settings.get("mode") is None else str(settings["mode"]),
         config_file=config_file,
         robot=str(settings.get("robot", DEFAULT_ROBOT)),
         multicast_scouting=bool(settings.get("multicast_scouting", False)),
@@ -197,8 +221,23 @@ def _setting(config: zenoh.Config, key: str) -> Any:
     return json.loads(config.get_json(key))
 
 
+def _zenoh_text(error: BaseException) -> str:
+    """A zenoh error without the Rust source paths it carries (" at /root/.cargo/...rs:61")."""
+    text = re.sub(r"\s*at /\S+\.rs:\d+\.?", "", str(error))
+    return re.sub(r"\s+", " ", text).strip(" .[]")
+
+
+def _default_listen() -> Any:
+    """zenoh's own default listeners (per mode; a peer's is every interface)."""
+    return _setting(zenoh.Config(), "listen/endpoints")
+
+
 def build_config(options: ZenohOptions) -> zenoh.Config:
-    """The zenoh configuration: the file (if any), then the flags on top."""
+    """The zenoh configuration: the file (if any), then the flags that were given on top.
+
+    Unless the flags or the file name listeners, the session listens nowhere when it
+    connects somewhere, else on :data:`LOOPBACK_LISTEN`: never on every interface.
+    """
     if options.config_file:
         path = Path(options.config_file)
         if not path.is_file():
@@ -206,15 +245,33 @@ def build_config(options: ZenohOptions) -> zenoh.Config:
         try:
             config = zenoh.Config.from_file(str(path))
         except zenoh.ZError as error:
-            raise ConfigError(f"zenoh configuration file {path}: {error}") from error
+            raise ConfigError(f"zenoh configuration file {path}: {_zenoh_text(error)}") from error
     else:
         config = zenoh.Config()
     try:
-        config.insert_json5("mode", json.dumps(options.mode))
+        if options.mode is not None:
+            config.insert_json5("mode", json.dumps(options.mode))
+        elif _setting(config, "mode") is None:
+            config.insert_json5("mode", json.dumps("peer"))
+        mode = _setting(config, "mode")
         if options.connect:
             config.insert_json5("connect/endpoints", json.dumps(list(options.connect)))
+        connects = bool(_setting(config, "connect/endpoints"))
+        if mode == "client" and not connects:
+            raise ConfigError(
+                f"zenoh client mode needs --connect ENDPOINT or connect/endpoints in "
+                f"{options.config_file} (the router or peer to talk through)"
+            )
         if options.listen:
             config.insert_json5("listen/endpoints", json.dumps(list(options.listen)))
+        elif _setting(config, "listen/endpoints") == _default_listen():
+            # Neither the flags nor the file say: the command's own, else loopback only
+            # (or nothing at all for a session that connects somewhere).
+            if options.fallback_listen:
+                listen = list(options.fallback_listen)
+            else:
+                listen = [] if connects or mode == "client" else [LOOPBACK_LISTEN]
+            config.insert_json5("listen/endpoints", json.dumps(listen))
         # Multicast stays off unless asked for (by the flag, or by the file saying true).
         asked = options.multicast_scouting or _setting(config, "scouting/multicast/enabled") is True
         config.insert_json5("scouting/multicast/enabled", json.dumps(asked))
@@ -224,18 +281,79 @@ def build_config(options: ZenohOptions) -> zenoh.Config:
         if _setting(config, "connect/retry") is None:
             config.insert_json5("connect/retry", json.dumps(_CONNECT_RETRY))
     except zenoh.ZError as error:
-        raise ConfigError(f"zenoh configuration ({options.describe()}): {error}") from error
+        raise ConfigError(
+            f"zenoh configuration ({options.describe()}): {_zenoh_text(error)}"
+        ) from error
     return config
 
 
+def listen_endpoints(config: zenoh.Config) -> list[str]:
+    """The endpoints a session opened from ``config`` listens on (for its mode)."""
+    value = _setting(config, "listen/endpoints")
+    if isinstance(value, dict):
+        value = value.get(_setting(config, "mode") or "peer", [])
+    return [str(endpoint) for endpoint in value or ()]
+
+
+def beyond_loopback(endpoint: str) -> bool:
+    """True when ``endpoint`` listens on an address other machines can reach."""
+    address = endpoint.partition("/")[2].split("#")[0].split("?")[0]
+    host = address.rsplit(":", 1)[0].strip("[]")
+    if host == "localhost":
+        return False
+    try:
+        return not ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a host name or an interface: assume it is reachable
+        return True
+
+
+def _warn_wide_listeners(config: zenoh.Config) -> None:
+    tls = _setting(config, "transport/link/tls/enable_mtls") is True
+    acl = _setting(config, "access_control/enabled") is True
+    for endpoint in listen_endpoints(config):
+        if not beyond_loopback(endpoint):
+            continue
+        secured = endpoint.split("/", 1)[0] in ("tls", "quic") and tls and acl
+        if not secured:
+            _log.warning(
+                "zenoh listens on %s, beyond this machine, without TLS client certificates "
+                "and access control: anyone who reaches it can command and watch this robot "
+                "(docs/security.md)",
+                endpoint,
+            )
+
+
+_PORT_IN_USE = re.compile(r"(?:bound to|listener on) (\S+?):? .*(?:in use|os error 98)", re.I)
+
+
 def open_session(options: ZenohOptions) -> zenoh.Session:
-    """Open a session; DeviceUnavailable when zenoh cannot (a busy port, no router)."""
+    """Open a session.
+
+    ConfigError (exit 2) for what the user fixes in the flags: a port already in use
+    (naming the endpoint and its flag), a TLS listener without its certificate;
+    DeviceUnavailable (exit 3) when zenoh cannot reach what it must (no router).
+    """
     config = build_config(options)
+    _warn_wide_listeners(config)
     try:
         return zenoh.open(config)
     except zenoh.ZError as error:
+        text = _zenoh_text(error)
+        clash = _PORT_IN_USE.search(text)
+        if clash or "address already in use" in text.lower():
+            where = clash.group(1) if clash else ", ".join(listen_endpoints(config))
+            raise ConfigError(
+                f"cannot listen on {where}: the port is in use (another executive, monitor "
+                f"or serve-sim?); give {options.listen_flag} another endpoint, or stop what "
+                "holds the port"
+            ) from error
+        if "listener" in text.lower():
+            raise ConfigError(
+                f"cannot listen ({options.listen_flag} {', '.join(listen_endpoints(config))}): "
+                f"{text}; check the endpoints and transport/link/tls in the zenoh configuration"
+            ) from error
         raise DeviceUnavailable(
-            device="zenoh", operation="open a session", detail=f"{error} ({options.describe()})"
+            device="zenoh", operation="open a session", detail=f"{text} ({options.describe()})"
         ) from error
 
 

@@ -3,8 +3,12 @@
 Sends the control to ``macgyver/<robot>/executive/control`` (by default over
 ``tcp/127.0.0.1:7448``, where ``executive run`` listens) and prints the executive's
 acknowledgement. pause holds the tree at its next tick, resume goes on, abort stops
-the arm safely and ends the run. Each control is recorded by the executive with its
-source (``--source``, default user@host pid). Exit code 3 when no executive answers.
+the arm safely and ends the run. Each control is recorded by the executive with the
+sender's identity: the common name of its client certificate when the session is TLS
+with client certificates (``--zenoh-config``, docs/security.md), else "unauthenticated";
+``--source`` (default user@host pid) is recorded beside it as a claim. Who may send
+controls at all is the executive's access-control rules' decision. Exit code 3 when no
+executive answers.
 """
 
 from __future__ import annotations
@@ -23,14 +27,19 @@ EXAMPLES = [
     "executive control pause",
     "executive control resume --robot panda --connect tcp/192.168.1.20:7448",
     "executive control abort --json",
+    "executive control pause --zenoh-config operator.json5 --connect tls/127.0.0.1:7448",
 ]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``executive control``."""
-    parser.add_argument("command", choices=COMMANDS, help="what to do")
+    # Not dest "command": that is the subcommand's name (in error messages).
+    parser.add_argument("control", metavar="command", choices=COMMANDS, help="what to do")
     parser.add_argument(
-        "--source", default=None, help="who asks, for the record (default user@host)"
+        "--source",
+        default=None,
+        help="who says they ask, recorded as a claim beside the identity the executive "
+        "takes from the session (default user@host pid)",
     )
     parser.add_argument(
         "--timeout", type=float, default=3.0, help="seconds to wait for the answer (default 3)"
@@ -47,7 +56,7 @@ def run(args: argparse.Namespace, out: Output) -> int:
             answer = send_control(
                 session,
                 robot=options.robot,
-                command=args.command,
+                command=args.control,
                 source=args.source or default_source(),
                 timeout=args.timeout,
             )
@@ -58,7 +67,9 @@ def run(args: argparse.Namespace, out: Output) -> int:
     if out.json_mode:
         out.json(answer)
     else:
+        who = answer.get("source", "unauthenticated")
         out.print(
-            f"{options.robot}: {answer['message']} (run {answer['run_id']}, {answer['state']})"
+            f"{options.robot}: {answer['message']} (run {answer['run_id']}, {answer['state']}; "
+            f"recorded as from {who})"
         )
     return 0

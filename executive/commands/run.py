@@ -115,9 +115,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--monitor-listen",
-        default=MONITOR_ENDPOINT,
+        default=None,
         metavar="EP",
-        help=f"where monitors and controls connect (default {MONITOR_ENDPOINT})",
+        help=f"where monitors and controls connect (default: --monitor-zenoh-config's "
+        f"listeners, else {MONITOR_ENDPOINT}); another address than loopback lets anyone who "
+        "reaches it watch and steer the run, unless the configuration sets TLS and access control",
+    )
+    parser.add_argument(
+        "--monitor-zenoh-config",
+        metavar="FILE",
+        help="zenoh JSON5 configuration of the monitoring session (TLS with client "
+        "certificates, access control on who may pause and abort: docs/security.md)",
     )
     parser.add_argument(
         "--timeout", type=float, default=None, help="abort the run after this many seconds"
@@ -139,8 +147,49 @@ def add_device_connection_flags(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--listen", action="append", metavar="EP", help="zenoh endpoint to listen on (repeatable)"
     )
-    group.add_argument("--mode", choices=MODES, default="peer", help="zenoh mode (default peer)")
-    group.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration file")
+    group.add_argument(
+        "--mode",
+        choices=MODES,
+        default=None,
+        help="zenoh mode (default: the --zenoh-config file's, else peer)",
+    )
+    group.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="zenoh JSON5 configuration file (TLS, access control: docs/security.md); "
+        "the flags above override it when they are given",
+    )
+    group.add_argument(
+        "--multicast-scouting",
+        action="store_true",
+        help="find device nodes by multicast scouting too (off by default: peers are explicit)",
+    )
+
+
+#: Key of the run's monitoring session in the shared resources (closed with the devices).
+MONITORING_SESSION = "zenoh.monitoring"
+
+
+def install_monitoring_session(args: argparse.Namespace, shared: SharedResources) -> Any:
+    """Open the monitoring session (snapshots, controls) from ``--monitor-listen`` and
+    ``--monitor-zenoh-config``, unless ``--no-publish``; None then. Opened before the world
+    and the recording: a port in use is a usage error that leaves nothing behind."""
+    if args.no_publish:
+        if args.monitor_listen or args.monitor_zenoh_config:
+            raise ConfigError("--monitor-listen and --monitor-zenoh-config need publishing")
+        return None
+    from drivers.zenoh_common.session import SharedSession, ZenohOptions, open_session
+
+    options = ZenohOptions(
+        listen=(args.monitor_listen,) if args.monitor_listen else (),
+        config_file=str(args.monitor_zenoh_config) if args.monitor_zenoh_config else None,
+        robot=args.robot,
+        listen_flag="--monitor-listen",
+        fallback_listen=(MONITOR_ENDPOINT,),
+    )
+    holder = SharedSession(open_session(options), options)
+    shared.put(MONITORING_SESSION, holder)
+    return holder.session
 
 
 def install_device_session(
@@ -304,6 +353,7 @@ def execute(
     params: SegmentationParams | None = None
     capabilities: dict[str, Any] = {}
     try:
+        monitoring_session = install_monitoring_session(args, shared)
         if world_settings is not None:
             session = SimSession(world_settings)
             shared.put(SHARED_KEY, session)
@@ -352,9 +402,9 @@ def execute(
         with attach_monitoring(
             run,
             robot=args.robot,
+            session=monitoring_session,
             publish=not args.no_publish,
             record=record,
-            listen=(args.monitor_listen,),
         ) as monitor:
             report = run.execute()
             monitor.finish(report)

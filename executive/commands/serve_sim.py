@@ -21,6 +21,8 @@ from contextlib import contextmanager
 from types import FrameType
 from typing import Any
 
+import zenoh
+
 from drivers.registry import Devices, SharedResources, create_devices
 from drivers.zenoh_common.session import (
     DEFAULT_ENDPOINT,
@@ -39,7 +41,8 @@ HELP = "serve the simulator's arm, camera and SCiO as zenoh device nodes"
 EXAMPLES = [
     "executive serve-sim --scene squeegee-demo",
     "executive serve-sim --action hit --objects 10 --seed 3 --robot sim2",
-    "executive serve-sim --action rake --listen tcp/0.0.0.0:7447",
+    "executive serve-sim --scene squeegee-demo --zenoh-config node.json5 "
+    "--listen tls/127.0.0.1:7447",
     "executive run --action squeegee --backend hardware --connect tcp/127.0.0.1:7447",
 ]
 
@@ -107,11 +110,18 @@ def stop_on_signals(stop: threading.Event) -> Iterator[None]:
             signal.signal(sig, handler)
 
 
-def serve_until(stop: threading.Event, devices: Devices, options: ZenohOptions, out: Output):
-    """Serve ``devices`` on a session opened from ``options`` until ``stop`` is set."""
+def serve_until(
+    stop: threading.Event,
+    devices: Devices,
+    options: ZenohOptions,
+    out: Output,
+    session: zenoh.Session | None = None,
+):
+    """Serve ``devices`` on ``session`` (or one opened from ``options``) until ``stop`` is
+    set; the session is closed afterwards."""
     from drivers.zenoh_common.node import serve
 
-    session = open_session(options)
+    session = session or open_session(options)
     try:
         nodes = serve(
             session,
@@ -140,12 +150,21 @@ def _connect(options: ZenohOptions) -> str:
 def run(args: argparse.Namespace, out: Output) -> int:
     """Build, connect and serve the simulated devices until Ctrl-C or SIGTERM."""
     options = options_from_args(args, default_listen=(DEFAULT_ENDPOINT,))
-    devices = build_devices(world_settings(args))
+    settings = world_settings(args)
+    # Before the world: a port in use is a usage error, found at once.
+    session = open_session(options)
+    try:
+        devices = build_devices(settings)
+    except BaseException:
+        session.close()
+        raise
     stop = threading.Event()
     try:
         with stop_on_signals(stop):
             devices.connect()
-            serve_until(stop, devices, options, out)
+            serve_until(stop, devices, options, out, session)
     finally:
+        if not session.is_closed():
+            session.close()
         devices.close()
     return 0

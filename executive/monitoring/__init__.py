@@ -160,12 +160,29 @@ class RunMonitor:
 
 
 def open_monitoring_session(
-    *, listen: Sequence[str] = (MONITOR_ENDPOINT,), connect: Sequence[str] = ()
+    *,
+    listen: Sequence[str] = (MONITOR_ENDPOINT,),
+    connect: Sequence[str] = (),
+    config_file: str | None = None,
+    listen_flag: str = "--monitor-listen",
 ) -> zenoh.Session:
-    """A zenoh session for monitoring only: listens where monitors connect by default."""
+    """A zenoh session for monitoring only: listens where monitors connect by default.
+
+    ``config_file``: a zenoh JSON5 file (TLS with client certificates, access control:
+    docs/security.md); ``listen`` overrides its listeners when given, and is the default
+    when neither says. A port in use is a ConfigError naming ``listen_flag``.
+    """
     from drivers.zenoh_common.session import ZenohOptions, open_session
 
-    return open_session(ZenohOptions(listen=tuple(listen), connect=tuple(connect)))
+    return open_session(
+        ZenohOptions(
+            listen=tuple(listen) if config_file is None else (),
+            connect=tuple(connect),
+            config_file=config_file,
+            listen_flag=listen_flag,
+            fallback_listen=tuple(listen),
+        )
+    )
 
 
 def attach_monitoring(
@@ -182,23 +199,25 @@ def attach_monitoring(
 ) -> RunMonitor:
     """Monitor ``run``: snapshots on zenoh, controls, a recording; before ``run.execute()``.
 
-    ``session``: the zenoh session to publish on (e.g. the run's device session);
-    None opens a monitoring session listening on ``listen`` (closed with the monitor).
+    ``session``: the zenoh session to publish on (the caller's: it stays open); None
+    opens a monitoring session listening on ``listen`` (closed with the monitor) before
+    the recording is created, so that a port in use leaves no recording behind.
     ``publish=False`` needs no zenoh at all (recording only; no controls then).
     ``record``: the JSONL file to write (see
     :func:`~executive.monitoring.recorder.default_recording_path`), or None.
     """
     run_id = run_id or new_run_id()
+    owned: zenoh.Session | None = None
+    if publish and session is None:
+        session = owned = open_monitoring_session(listen=listen)
     recorder = None
     if record is not None:
         recorder = Recorder(
             record, run_id=run_id, robot=robot, action=run.action, started_at=time.time()
         )
-    owned: zenoh.Session | None = None
     publisher = None
     if publish:
-        if session is None:
-            session = owned = open_monitoring_session(listen=listen)
+        assert session is not None
         publisher = SnapshotPublisher(session, robot=robot, heartbeat=heartbeat)
     monitor = RunMonitor(
         run,

@@ -1,11 +1,24 @@
 """Operator controls: pause, resume and abort a run through a zenoh queryable on the executive.
 
 A control is a query on ``macgyver/<robot>/executive/control`` whose payload is
-``{"command": "pause" | "resume" | "abort", "source": "who asks"}``. The executive
-answers at once with ``{"ok": true, "command", "state", "run_id", "message"}`` (the
-state the run is in, or goes to at its next tick), or with an error reply
-``{"ok": false, "error"}`` for a command it does not know. Each control is recorded
-with its source (the ``on_command`` callback: the recorder's "operator_command").
+``{"command": "pause" | "resume" | "abort", "source": "who says they ask"}``. The executive
+answers at once with ``{"ok": true, "command", "state", "run_id", "message", "source"}``
+(the state the run is in, or goes to at its next tick, and who it took the sender for),
+or with an error reply ``{"ok": false, "error"}`` for a command it does not know. Each
+control is recorded (the ``on_command`` callback: the recorder's "operator_command").
+
+Who sent it (:func:`sender_of`) is never the payload's word: the sender's session names
+itself in the query's source info, and the executive looks that session up among its own
+zenoh links. A link opened with a client certificate (TLS with ``enable_mtls``) carries
+the certificate's common name, checked by TLS against the configured CA: that name is the
+recorded ``source``, with ``authenticated: true``. Anything else (plain TCP, a session
+reached through a router, no source info) is recorded as ``"unauthenticated"``; the
+payload's ``source`` is kept as ``claimed_source``, for what it is worth. zenoh 1.x does
+not tell a queryable which link a query came in on, so the session id is the sender's own
+claim: among holders of certificates that the access-control rules let send controls,
+one could name another's session. Who may pause and abort at all is decided by zenoh's
+access control (docs/security.md, examples/security/): a query the rules deny never
+reaches this queryable.
 
 - pause: :meth:`Run.pause` — the tree is not ticked from the next tick on;
 - resume: :meth:`Run.resume`;
@@ -23,6 +36,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import zenoh
@@ -32,6 +46,59 @@ from executive.monitoring.publisher import control_key, executive_keys
 from executive.trees.run_loop import Run
 
 COMMANDS = ("pause", "resume", "abort")
+#: The recorded source of a control whose sender no certificate vouches for.
+UNAUTHENTICATED = "unauthenticated"
+
+
+@dataclass(frozen=True)
+class Sender:
+    """Who sent a control, as far as the executive can tell (see the module docstring).
+
+    ``identity``: the certificate common name of the sender's link, or "unauthenticated";
+    ``claimed``: what the sender wrote in the payload (never trusted); ``session``: the
+    zenoh id the sender gave in the query's source info.
+    """
+
+    identity: str = UNAUTHENTICATED
+    authenticated: bool = False
+    claimed: str | None = None
+    session: str | None = None
+
+    def label(self) -> str:
+        """For messages and the abort reason: "operator-alice (certificate)"."""
+        if self.authenticated:
+            return f"{self.identity} (certificate)"
+        return UNAUTHENTICATED + (f" (claims {self.claimed!r})" if self.claimed else "")
+
+    def record(self) -> dict[str, Any]:
+        """The fields of the "operator_command" event."""
+        return {
+            "source": self.identity,
+            "authenticated": self.authenticated,
+            "claimed_source": self.claimed,
+            "session": self.session,
+        }
+
+
+def sender_of(session: zenoh.Session, query: zenoh.Query, claimed: str | None) -> Sender:
+    """Who sent ``query``: the certificate name of the link of the session it names."""
+    zid: str | None = None
+    with contextlib.suppress(Exception):  # source info is an unstable zenoh API
+        info = query.source_info
+        if info is not None:
+            zid = str(info.source_id.zid)
+    if zid is None:
+        return Sender(claimed=claimed)
+    names = set()
+    with contextlib.suppress(zenoh.ZError):
+        for link in session.info.links():
+            if str(link.zid) == zid:
+                names.add(link.auth_identifier)
+    if len(names) == 1 and None not in names:
+        (name,) = names
+        if name:
+            return Sender(identity=name, authenticated=True, claimed=claimed, session=zid)
+    return Sender(claimed=claimed, session=zid)
 
 
 def default_source() -> str:
@@ -62,6 +129,7 @@ class ControlServer:
         self._on_command = on_command
         self._lock = threading.Lock()
         self.received: list[dict[str, Any]] = []
+        self.session = session
         self._queryable = session.declare_queryable(
             self.key, zenoh.handlers.Callback(self._on_query)
         )
@@ -71,10 +139,16 @@ class ControlServer:
             return "aborting"
         return "paused" if self.run.paused else "running"
 
-    def handle(self, command: str, source: str) -> dict[str, Any]:
-        """Carry out ``command`` for ``source``; the answer (ValueError if unknown)."""
+    def handle(self, command: str, sender: Sender | str) -> dict[str, Any]:
+        """Carry out ``command`` for ``sender``; the answer (ValueError if unknown).
+
+        A plain string is a claim nobody vouches for (recorded as unauthenticated).
+        """
         if command not in COMMANDS:
             raise ValueError(f"unknown control {command!r} (known: {', '.join(COMMANDS)})")
+        if isinstance(sender, str):
+            sender = Sender(claimed=sender)
+        source = sender.label()
         with self._lock:
             if command == "abort":
                 self.run.abort(reason=f"operator abort from {source}")
@@ -93,8 +167,10 @@ class ControlServer:
                 "state": self._state(),
                 "run_id": self.run_id,
                 "message": message,
+                "source": sender.identity,
+                "authenticated": sender.authenticated,
             }
-            record = {"command": command, "source": source, "state": answer["state"]}
+            record = {"command": command, **sender.record(), "state": answer["state"]}
             self.received.append(record)
         if self._on_command is not None:
             self._on_command(record)
@@ -106,8 +182,9 @@ class ControlServer:
             if not isinstance(request, dict):
                 raise ValueError("a control is a JSON object")
             command = str(request.get("command", ""))
-            source = str(request.get("source") or "unknown")
-            answer = self.handle(command, source)
+            claimed = request.get("source")
+            sender = sender_of(self.session, query, None if claimed is None else str(claimed))
+            answer = self.handle(command, sender)
         except (ValueError, UnicodeDecodeError) as error:
             with contextlib.suppress(zenoh.ZError):
                 query.reply_err(json.dumps({"ok": False, "error": str(error)}).encode())
@@ -168,7 +245,21 @@ def send_control(
             "reach it?)",
         )
     remaining = max(0.5, timeout - (time.monotonic() - started))
-    replies = session.get(key, payload=payload, timeout=remaining)
+    # Name this session in the query's source info, so that the executive can find the
+    # link it came on (and the certificate behind it); the payload's source is a claim.
+    querier = session.declare_querier(key)
+    try:
+        replies = list(
+            session.get(
+                key,
+                payload=payload,
+                timeout=remaining,
+                source_info=zenoh.SourceInfo(querier.id, 0),
+            )
+        )
+    finally:
+        with contextlib.suppress(zenoh.ZError):
+            querier.undeclare()
     for reply in replies:
         if reply.ok is not None:
             return json.loads(reply.ok.payload.to_bytes().decode())

@@ -55,10 +55,12 @@ def test_pause_holds_the_run_and_resume_goes_on(tmp_path: Path) -> None:
             session.close()
     recording = read_recording(record)
     commands = [e["data"] for e in recording.events if e["kind"] == "operator_command"]
-    assert [(c["command"], c["source"]) for c in commands] == [
-        ("pause", "test-operator"),
-        ("resume", "test-operator"),
+    # Plain TCP: no certificate vouches for the sender; what it wrote is kept as a claim.
+    assert [(c["command"], c["source"], c["claimed_source"]) for c in commands] == [
+        ("pause", "unauthenticated", "test-operator"),
+        ("resume", "unauthenticated", "test-operator"),
     ]
+    assert not any(c["authenticated"] for c in commands)
     kinds = [e["kind"] for e in recording.events]
     assert kinds.index("paused") < kinds.index("resumed") < kinds.index("run_ended")
     assert any(s["state"] == "paused" for s in recording.snapshots)
@@ -82,16 +84,16 @@ def test_abort_stops_the_arm_and_ends_the_run(tmp_path: Path) -> None:
             session.close()
     print(report.summary())
     assert report.aborted and report.exit_code == 130 and not report.success
-    assert report.abort_reason == "operator abort from cli-test"
+    assert report.abort_reason == "operator abort from unauthenticated (claims 'cli-test')"
     assert job.arm.stops == 1
     recording = read_recording(record)
     last = recording.snapshots[-1]
     assert last["state"] == "ended" and last["outcome"]["aborted"] is True
     events = [(e["kind"], e["data"]) for e in recording.events]
-    assert (
-        "operator_command",
-        {"command": "abort", "source": "cli-test", "state": "aborting"},
-    ) in events
+    (command,) = [data for kind, data in events if kind == "operator_command"]
+    assert command["command"] == "abort" and command["state"] == "aborting"
+    assert command["source"] == "unauthenticated" and command["claimed_source"] == "cli-test"
+    assert command["session"]  # the sender's zenoh id, from the query's source info
     assert [kind for kind, _ in events][-2:] == ["abort", "run_ended"]
 
 
