@@ -39,6 +39,7 @@ installed (``drivers/arm/zenoh.py`` and the others), else a ConfigError.
 from __future__ import annotations
 
 import importlib.util
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -65,6 +66,21 @@ SEGMENTATION_KEYS: tuple[str, ...] = tuple(f.name for f in fields(SegmentationPa
 #: Keys of the optional [scoring] section.
 SCORING_KEYS: tuple[str, ...] = ("shape",)
 SECTIONS: tuple[str, ...] = (*DEVICE_KINDS, "sim", "gripper", "segmentation", "scoring")
+#: Device settings that are numbers for every backend that reads them (drivers/*).
+DEVICE_NUMBER_SETTINGS: tuple[str, ...] = (
+    "speed",
+    "scan_seconds",
+    "default_delay",
+    "connect_timeout",
+    "reply_margin",
+    "scan_timeout",
+    "command_timeout",
+    "resend_after",
+)
+#: Device settings that are strings, true/false, or non-negative integers.
+DEVICE_TEXT_SETTINGS: tuple[str, ...] = ("backend", "name", "robot", "scene", "action")
+DEVICE_FLAG_SETTINGS: tuple[str, ...] = ("gui", "available")
+DEVICE_INTEGER_SETTINGS: tuple[str, ...] = ("objects", "seed", "retries")
 
 
 @dataclass(frozen=True)
@@ -130,6 +146,7 @@ def robot_config(
         section = data.get(kind, {})
         if not isinstance(section, Mapping):
             raise ConfigError(f"{where}: [{kind}] must be a table of settings")
+        _check_device_settings(kind, section, where)
         devices[kind] = dict(section)
         devices[kind].setdefault("backend", BACKENDS[backend])
     uses_zenoh = any(section["backend"] == "zenoh" for section in devices.values())
@@ -139,7 +156,7 @@ def robot_config(
             "(drivers/arm/zenoh.py, drivers/scio/zenoh.py, drivers/camera/zenoh.py) are not "
             "installed; use --backend sim, or a --config naming other backends"
         )
-    sim = _section(data, "sim", SIM_KEYS, where)
+    sim = _sim_section(_section(data, "sim", SIM_KEYS, where), where)
     gripper = _gripper(_section(data, "gripper", GRIPPER_KEYS, where), where)
     segmentation = None
     if "segmentation" in data:
@@ -183,6 +200,44 @@ def _section(data: Mapping[str, Any], name: str, keys: tuple[str, ...], where: s
     return dict(section)
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_device_settings(kind: str, section: Mapping[str, Any], where: str) -> None:
+    """The types of the device settings every backend reads the same way (each backend
+    checks its own ranges and its other keys); ConfigError names file, section and key."""
+    for key, value in section.items():
+        if key in DEVICE_NUMBER_SETTINGS and not _is_number(value):
+            raise ConfigError(f"{where}: [{kind}] {key} must be a number, got {value!r}")
+        if key in DEVICE_TEXT_SETTINGS and not isinstance(value, str):
+            raise ConfigError(f"{where}: [{kind}] {key} must be a string, got {value!r}")
+        if key in DEVICE_FLAG_SETTINGS and not isinstance(value, bool):
+            raise ConfigError(f"{where}: [{kind}] {key} must be true or false, got {value!r}")
+        if key in DEVICE_INTEGER_SETTINGS and (
+            isinstance(value, bool) or not isinstance(value, int) or value < 0
+        ):
+            raise ConfigError(
+                f"{where}: [{kind}] {key} must be a non-negative integer, got {value!r}"
+            )
+
+
+def _sim_section(settings: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """The [sim] section with its values' types checked."""
+    for key, value in settings.items():
+        if key in ("scene", "action") and not isinstance(value, str):
+            raise ConfigError(f"{where}: [sim] {key} must be a string, got {value!r}")
+        if key == "gui" and not isinstance(value, bool):
+            raise ConfigError(f"{where}: [sim] gui must be true or false, got {value!r}")
+        if key in ("objects", "seed"):
+            low = 1 if key == "objects" else 0
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ConfigError(
+                    f"{where}: [sim] {key} must be an integer >= {low}, got {value!r}"
+                )
+    return dict(settings)
+
+
 def _gripper(settings: Mapping[str, Any], where: str) -> Gripper:
     for key, value in settings.items():
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -202,6 +257,16 @@ def load_robot_config(backend: str, path: str | Path | None = None) -> RobotConf
 
 def _segmentation(settings: Mapping[str, Any], where: str) -> SegmentationParams:
     values = dict(settings)
+    kinds = {f.name: f.type for f in fields(SegmentationParams)}
+    for key, value in values.items():
+        if kinds[key] in (int, "int"):
+            low = 0 if key == "seed" else 1
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ConfigError(
+                    f"{where}: [segmentation] {key} must be an integer >= {low}, got {value!r}"
+                )
+        elif kinds[key] in (float, "float") and not _is_number(value):
+            raise ConfigError(f"{where}: [segmentation] {key} must be a number, got {value!r}")
     for key in ("workspace", "up"):
         if key in values and values[key] is not None:
             values[key] = _vectors(values[key], f"{where}: [segmentation] {key}", key)

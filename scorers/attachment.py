@@ -59,6 +59,8 @@ PIERCEABLE_THRESHOLD = 0.5
 # Point pairs within this distance of the closest pair count as "the closest points".
 CLOSEST_TOLERANCE = 0.005
 ANYWHERE = "anywhere"
+# The widest a grasping tool's jaws may open (m): larger is a unit mistake (100 = mm?).
+MAX_GRASP_OPENING = 0.5
 _CAPABILITY_KEYS = ("pierces", "grasps", "magnets", "grasp_opening")
 
 
@@ -145,6 +147,11 @@ def _parse_entry(entry: Any, where: str) -> Capabilities:
         if not valid or not math.isfinite(opening) or opening <= 0:
             raise InputError(
                 f"{where}: 'grasp_opening' must be a positive number of metres, got {opening!r}"
+            )
+        if opening > MAX_GRASP_OPENING:
+            raise InputError(
+                f"{where}: 'grasp_opening' {opening!r} m is implausible: pliers and tongs open "
+                f"at most {MAX_GRASP_OPENING:g} m (the value is in metres)"
             )
         if not flags.get("grasps"):
             raise InputError(f"{where}: 'grasp_opening' is for objects that grasp (grasps: true)")

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from executive.cli import non_negative_int
 from executive.output import Output
 from scorers.errors import ConfigError, InputError
 from scorers.esf import DESCRIPTOR_SIZE, esf
@@ -45,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--seed",
-        type=int,
+        type=non_negative_int,
         default=0,
         metavar="N",
         help="seed of ESF's random point triples, the same for every cloud (default 0)",
@@ -56,6 +57,8 @@ def run(args: argparse.Namespace, out: Output) -> int:
     """Compute every cloud's descriptor, then write the CSV in one go."""
     started = time.perf_counter()
     files = ply_files(args.paths)
+    if args.out.is_dir():
+        raise ConfigError(f"--out {args.out}: is a folder; give the CSV file to write")
     if not args.out.parent.is_dir():
         raise ConfigError(f"--out {args.out}: folder {args.out.parent} does not exist")
     _warn_duplicate_names(files, out)
@@ -125,6 +128,9 @@ def write_csv(path: Path, rows: Sequence[tuple[str, np.ndarray]]) -> None:
             for name, descriptor in rows:
                 writer.writerow([name, *(f"{value:.8g}" for value in descriptor)])
         os.replace(partial, path)
+    except OSError as error:
+        partial.unlink(missing_ok=True)
+        raise ConfigError(f"--out {path}: cannot write it ({error.strerror})") from None
     except BaseException:
         partial.unlink(missing_ok=True)
         raise

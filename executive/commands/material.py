@@ -18,6 +18,7 @@ from rich.table import Table
 
 from executive.output import Output
 from scorers.actions import ACTIONS, MATERIALS
+from scorers.errors import InputError
 from scorers.io.scio import read_scio_csv
 from scorers.material import MaterialModel
 from scorers.pierce import PierceModel
@@ -58,6 +59,12 @@ def score_export(path: Path, models: Path | None = None) -> dict:
     objects = {}
     for index, name in enumerate(names):
         entry = scores[name]
+        values = [*entry.probabilities.values(), *entry.phi_mat.values(), pierceable[index]]
+        if not np.isfinite(np.asarray(values, dtype=np.float64)).all():
+            raise InputError(
+                f"{path}: object {name!r}: its spectra give non-finite scores "
+                "(a broken or absurd scan?)"
+            )
         labelled = {scan.material for scan in groups[name]} - {None}
         objects[name] = {
             "material": entry.material,

@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import sys
 import threading
 
 from rich.console import Console
 
 from drivers.errors import DeviceUnavailable
 from drivers.zenoh_common.session import add_zenoh_flags, open_session, options_from_args
+from executive.cli import port_number
 from executive.monitoring.publisher import MONITOR_ENDPOINT, ExecutiveWatcher, snapshot_key
 from executive.monitoring.tui import render, show_live
 from executive.monitoring.web import MonitorServer
@@ -47,7 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --once: seconds to wait for a snapshot (default 5)",
     )
     parser.add_argument("--web", action="store_true", help="serve the view as a web page instead")
-    parser.add_argument("--port", type=int, default=8080, help="the web page's port (default 8080)")
+    parser.add_argument(
+        "--port", type=port_number, default=8080, help="the web page's port (default 8080)"
+    )
     add_zenoh_flags(parser)
 
 
@@ -69,6 +73,11 @@ def run(args: argparse.Namespace, out: Output) -> int:
         raise ConfigError("--json prints one snapshot: give --once with it")
     if args.once and args.web:
         raise ConfigError("--once and --web do not go together")
+    if not args.once and not args.web and not sys.stdout.isatty():
+        raise ConfigError(
+            "the terminal view needs a terminal (stdout is not one): "
+            "give --once (with --json for JSON), or --web"
+        )
     options = options_from_args(args, default_connect=(MONITOR_ENDPOINT,))
     session = open_session(options)
     watcher = ExecutiveWatcher(session, robot=options.robot)

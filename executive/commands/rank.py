@@ -8,11 +8,14 @@ the clouds, and optionally a capabilities JSON, then prints the top of the ranki
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from rich.table import Table
 
+from executive.cli import non_negative_int
 from executive.output import Output
 from scorers.actions import ACTIONS, check_action
 from scorers.arbitration import Strategy
@@ -31,6 +34,11 @@ EXAMPLES = [
     "executive rank --action hit --objects scene/ --mode construction --json",
 ]
 DEFAULT_CAPABILITIES = "capabilities.json"
+#: Length units ``--units`` accepts, in metres.
+UNITS = {"m": 1.0, "mm": 0.001}
+#: The widest object (m) a scene may hold, and the narrowest after a unit conversion.
+MAX_OBJECT_EXTENT = 2.0
+MIN_OBJECT_EXTENT = 0.002
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -58,7 +66,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="arbitration: direct (Psi_obj), rule (Psi_rule), substitution (Psi_subs)",
     )
     parser.add_argument("--top", type=int, default=10, help="rows of the table (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="ESF sampling seed (default 0)")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=0, help="ESF sampling seed (default 0)"
+    )
+    parser.add_argument(
+        "--units",
+        choices=list(UNITS),
+        default="m",
+        help="length unit of the clouds, converted to metres (default m); an object over "
+        f"{MAX_OBJECT_EXTENT:g} m across is an error",
+    )
 
 
 def load_models(seed: int) -> ScoringModels:
@@ -71,6 +88,7 @@ def run(args: argparse.Namespace, out: Output) -> int:
     if args.top < 1:
         raise ConfigError(f"--top must be at least 1, got {args.top}")
     objects = read_scene(args.objects, args.scio, args.capabilities, out)
+    objects = in_metres(objects, args.objects, args.units, out)
     models = load_models(args.seed)
     features = {
         obj.name: models.features(obj.points)
@@ -126,6 +144,34 @@ def read_scene(
         )
         for name, path in zip(names, clouds, strict=True)
     ]
+
+
+def in_metres(
+    objects: list[ObservedObject], folder: Path, units: str, out: Output
+) -> list[ObservedObject]:
+    """The objects with their clouds in metres; InputError for an implausible size
+    (a cloud in millimetres read as metres is hundreds of metres across)."""
+    scale = UNITS[units]
+    converted = []
+    for obj in objects:
+        points = obj.points * scale
+        extent = float(np.ptp(points, axis=0).max())
+        where = f"object '{obj.name}' ({folder / (obj.name + '.ply')})"
+        if extent > MAX_OBJECT_EXTENT:
+            hint = "are the clouds in millimetres? give --units mm" if units == "m" else ""
+            raise InputError(
+                f"{where}: {extent:.4g} m across, implausible for an object on a table "
+                f"(at most {MAX_OBJECT_EXTENT:g} m){': ' + hint if hint else ''}"
+            )
+        if units != "m" and extent < MIN_OBJECT_EXTENT:
+            raise InputError(
+                f"{where}: {extent * 1000:.3g} mm across with --units {units}: "
+                "are the clouds in metres already?"
+            )
+        converted.append(obj if scale == 1.0 else replace(obj, points=points))
+    if scale != 1.0:
+        out.info(f"clouds converted from {units} to metres")
+    return converted
 
 
 def _default_scio(folder: Path) -> Path:

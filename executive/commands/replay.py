@@ -12,18 +12,20 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import sys
 from collections import Counter
 from pathlib import Path
 
 from rich.console import Console
 
+from executive.cli import port_number
 from executive.commands.monitor import serve_web
 from executive.monitoring.recorder import read_recording
 from executive.monitoring.replay import ReplayPlayer
 from executive.monitoring.tui import show_live
 from executive.monitoring.web import MonitorServer
 from executive.output import Output
-from scorers.errors import ConfigError
+from scorers.errors import ConfigError, InputError
 
 NAME = "replay"
 HELP = "play a recorded run back (pause, step, seek), in the terminal or a browser"
@@ -41,14 +43,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed", type=float, default=1.0, help="playback speed (default 1)")
     parser.add_argument("--paused", action="store_true", help="start paused at the beginning")
     parser.add_argument("--web", action="store_true", help="serve the view as a web page")
-    parser.add_argument("--port", type=int, default=8080, help="the web page's port (default 8080)")
+    parser.add_argument(
+        "--port", type=port_number, default=8080, help="the web page's port (default 8080)"
+    )
 
 
 def run(args: argparse.Namespace, out: Output) -> int:
     """Load the recording and play it."""
     if not args.speed > 0:
         raise ConfigError(f"--speed must be positive, got {args.speed}")
-    recording = read_recording(args.file)
+    if args.file.is_dir():
+        raise InputError(f"{args.file}: is a folder, not a recording")
+    try:
+        recording = read_recording(args.file)
+    except UnicodeDecodeError:
+        raise InputError(f"{args.file}: not a recording: not UTF-8 text (a binary file?)") from None
+    if not out.json_mode and not args.web and not sys.stdout.isatty():
+        raise ConfigError(
+            "the terminal view needs a terminal (stdout is not one): "
+            "give --json for a summary of the recording, or --web"
+        )
     if out.json_mode:
         last = recording.snapshots[-1]
         out.json(
@@ -62,7 +76,12 @@ def run(args: argparse.Namespace, out: Output) -> int:
             }
         )
         return 0
-    player = ReplayPlayer(recording, speed=args.speed, paused=args.paused)
+    try:
+        player = ReplayPlayer(recording, speed=args.speed, paused=args.paused)
+    except (KeyError, TypeError, ValueError) as error:
+        raise InputError(
+            f"{args.file}: not a complete recording (a snapshot lacks or mangles {error})"
+        ) from None
     player.start()
     try:
         if args.web:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from rich.table import Table
 
+from executive.cli import non_negative_int, positive_int
 from executive.output import Output
 from scorers.errors import ConfigError, InputError
 from scorers.io.ply import read_ply, write_ply
@@ -85,10 +86,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     kinds = {f.name: f.type for f in fields(SegmentationParams)}
     for flag, name, text in _PARAM_FLAGS:
         kind = int if kinds[name] in (int, "int") else float
+        checked = {"seed": non_negative_int}.get(name, positive_int) if kind is int else float
         tuning.add_argument(
             flag,
             dest=name,
-            type=kind,
+            type=checked,
             metavar="N" if kind is int else "M",
             help=f"{text} [{getattr(defaults, name)}]",
         )

@@ -186,6 +186,8 @@ def _read_ascii(path: Path, raw: bytes, header: _Header) -> dict[str, np.ndarray
 def read_ply(path: str | os.PathLike[str]) -> PointCloud:
     """Read a PLY point cloud; raise InputError if it is missing, empty, corrupt or all-NaN."""
     path = Path(path)
+    if path.is_dir():
+        raise _fail(path, "is a folder, not a PLY file")
     if not path.is_file():
         raise _fail(path, "no such file")
     raw = path.read_bytes()

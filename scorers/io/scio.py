@@ -18,6 +18,7 @@ object is kept.
 from __future__ import annotations
 
 import csv
+import io
 import os
 import re
 from collections import defaultdict
@@ -32,6 +33,10 @@ N_WAVELENGTHS = 331
 WAVELENGTH_START_NM = 740.0
 OBJECT_COLUMNS = ("Object", "Object Name", "Object_name")
 _SPECTRUM_COLUMN = re.compile(r"^spectrum_(\d+)(\s*\+\s*\d+)?$")
+#: Reflectance values a SCiO spectrum may hold in an export: a working SCiO reports
+#: about 0-1.5 (the serial driver rejects scans outside -0.05..2); anything outside
+#: this wider band is a broken reading, and overflows the material networks.
+PLAUSIBLE_REFLECTANCE = (-1.0, 10.0)
 _TYPE_NAMES = {"int", "unicode", "datetime", "float", "str", "nonetype", "gps", "bool", ""}
 
 
@@ -114,7 +119,10 @@ def _object_column(path: Path, header: list[str], line: int) -> int:
     )
 
 
-def _parse_spectrum(path: Path, cells: list[str], columns: list[int], line: int, header):
+def _parse_spectrum(
+    path: Path, cells: list[str], columns: list[int], line: int, header, obj: str = ""
+):
+    name = f" (object {obj!r})" if obj else ""
     values = np.empty(N_WAVELENGTHS, dtype=np.float64)
     for index, column in enumerate(columns):
         text = cells[column] if column < len(cells) else ""
@@ -126,16 +134,28 @@ def _parse_spectrum(path: Path, cells: list[str], columns: list[int], line: int,
             ) from None
         if not np.isfinite(values[index]):
             raise InputError(f"{path}: line {line}, column {header[column]!r}: value is {text}")
+        low, high = PLAUSIBLE_REFLECTANCE
+        if not low <= values[index] <= high:
+            raise InputError(
+                f"{path}: line {line}{name}, column {header[column]!r}: reflectance {text} "
+                f"is implausible (a SCiO spectrum lies within {low:g}..{high:g})"
+            )
+    if not values.any():
+        raise InputError(
+            f"{path}: line {line}{name}: the spectrum is all zeros (no light reached the "
+            "sensor: scan the object again)"
+        )
     return values
 
 
 def read_scio_csv(path: str | os.PathLike[str]) -> ScioExport:
     """Read every scan of a SCiO Lab CSV export; raise InputError naming row and column."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a SCiO Lab CSV export")
     if not path.is_file():
         raise InputError(f"{path}: no such file")
-    with open(path, newline="", encoding="utf-8-sig") as handle:
-        rows = [[cell.strip() for cell in row] for row in csv.reader(handle)]
+    rows = _read_rows(path)
     metadata: dict[str, str] = {}
     header_line = next((i for i, row in enumerate(rows) if _is_header(row)), None)
     if header_line is None:
@@ -163,6 +183,23 @@ def read_scio_csv(path: str | os.PathLike[str]) -> ScioExport:
     return ScioExport(path, _wavelengths(path, metadata), metadata, scans)
 
 
+def _read_rows(path: Path) -> list[list[str]]:
+    """The stripped cells of every CSV row; InputError for a file that is not UTF-8 text."""
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise InputError(
+            f"{path}: line {line}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+            f"{exc.start}); save the export as UTF-8 CSV"
+        ) from None
+    try:
+        return [[cell.strip() for cell in row] for row in csv.reader(io.StringIO(text, newline=""))]
+    except csv.Error as exc:
+        raise InputError(f"{path}: not a readable CSV file ({exc})") from None
+
+
 def _parse_row(path, header, cells, line, columns, spectral, object_column, material_column):
     name = cells[object_column] if object_column < len(cells) else ""
     if not name:
@@ -173,5 +210,5 @@ def _parse_row(path, header, cells, line, columns, spectral, object_column, mate
     attributes = {
         header[i]: cells[i] for i in range(min(len(header), len(cells))) if i not in spectral
     }
-    spectrum = _parse_spectrum(path, cells, columns, line, header)
+    spectrum = _parse_spectrum(path, cells, columns, line, header, name)
     return ScioScan(name, material, spectrum, line, attributes)
