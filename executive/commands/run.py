@@ -12,15 +12,25 @@ success, solution, attempts, ranking_size, seconds (then the run's end_reason,
 candidates, warnings, fault, aborted and tick statistics).
 
 Exit codes: 0 success, 1 nothing worked, 2 usage or configuration error, 3 device
-fault, 130 aborted (Ctrl-C).
+fault, 130 aborted (Ctrl-C, ``executive control abort``, ``--timeout``), 143 terminated
+(SIGTERM, what systemd and docker send). While the tree ticks, SIGTERM is handled as
+Ctrl-C is: the arm is stopped first, the running jobs are cancelled, the recording ends
+with ``run_ended`` and the summary is printed. Before (connecting, loading the models)
+and after (writing the report), SIGTERM unwinds the command as Ctrl-C would, closing the
+devices, and exits 143 too.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
+import sys
+import threading
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -415,9 +425,38 @@ def execute(
         devices.close()
 
 
+class Terminated(BaseException):
+    """SIGTERM outside the tick loop: unwinds the command like KeyboardInterrupt does."""
+
+
+@contextlib.contextmanager
+def sigterm_unwinds() -> Iterator[None]:
+    """While inside (main thread only), SIGTERM raises :class:`Terminated`; the run loop
+    installs its own handler (a safe abort) while the tree ticks."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def unwind(_signum: int, _frame: FrameType | None) -> None:
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, unwind)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+
+
 def run(args: argparse.Namespace, out: Output) -> int:
     """Run, report, and return the exit code (module docstring)."""
-    report = execute(args, out)
+    from executive.trees.run_loop import EXIT_TERMINATED
+
+    try:
+        with sigterm_unwinds():
+            report = execute(args, out)
+    except Terminated:
+        sys.stderr.write("executive run: terminated (SIGTERM) while not ticking; devices closed\n")
+        return EXIT_TERMINATED
     if out.json_mode:
         out.json(report.to_json())
     else:

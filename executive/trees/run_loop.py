@@ -4,7 +4,10 @@
 handle, so that another thread (an operator's zenoh command, a test) can call
 :meth:`Run.abort` while it ticks. Ctrl-C aborts the same way (a SIGINT handler is
 installed while the run ticks, in the main thread only; a second Ctrl-C raises
-KeyboardInterrupt as usual).
+KeyboardInterrupt as usual), and so does SIGTERM, what systemd and docker send to stop
+a service (a second SIGTERM changes nothing: the abort is already under way). A run
+ended by a signal exits 128 + the signal's number, as a program killed by it would:
+130 for Ctrl-C, 143 for SIGTERM; the report says which (``RunReport.exit_signal``).
 
 An abort, a run timeout or an unexpected exception all end the same way: the arm's
 ``stop()`` is called first (safety), then the tree is preempted (``stop(INVALID)``),
@@ -41,11 +44,15 @@ from drivers.registry import Devices
 from executive import blackboard as bb
 
 # Exit codes of `executive run` (issue 5): 0 success, 1 nothing worked, 3 device fault;
-# an aborted run exits 130 like any program stopped by Ctrl-C.
+# an aborted run exits 130 like any program stopped by Ctrl-C, and one stopped by SIGTERM
+# (issue 15) exits 143 = 128 + 15, what a supervisor expects of a program it terminated.
 EXIT_SUCCESS = 0
 EXIT_NOTHING_WORKED = 1
 EXIT_DEVICE_FAULT = 3
 EXIT_ABORTED = 130
+EXIT_TERMINATED = 128 + signal.SIGTERM
+# The signals a run turns into a safe abort, and the abort reason each gives.
+_ABORT_SIGNALS = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
 
 
 @dataclass(frozen=True)
@@ -96,21 +103,24 @@ class RunReport:
     aborted: bool = False
     abort_reason: str | None = None
     ticks: TickStats = TickStats(count=0, mean_ms=0.0, max_ms=0.0)
+    #: The signal that aborted the run (SIGINT, SIGTERM), or None.
+    exit_signal: int | None = None
 
     @property
     def exit_code(self) -> int:
-        """0 success, 3 device fault, 130 aborted, 1 nothing worked."""
+        """0 success, 3 device fault, 130 aborted (143 by SIGTERM), 1 nothing worked."""
         if self.success:
             return EXIT_SUCCESS
         if self.aborted:
-            return EXIT_ABORTED
+            return EXIT_TERMINATED if self.exit_signal == signal.SIGTERM else EXIT_ABORTED
         if self.fault is not None:
             return EXIT_DEVICE_FAULT
         return EXIT_NOTHING_WORKED
 
     def to_json(self) -> dict[str, Any]:
         """The issue's JSON (action, success, solution, attempts, ranking_size, seconds) plus
-        end_reason, candidates, warnings, fault, aborted and ticks.
+        end_reason, candidates, warnings, fault, aborted, signal (the signal that aborted
+        the run: "SIGINT", "SIGTERM" or null) and ticks.
 
         ``ranking_size`` counts the feasible candidates (those the loop may try),
         ``candidates`` everything the ranker returned.
@@ -141,6 +151,7 @@ class RunReport:
             "warnings": list(self.warnings),
             "fault": fault,
             "aborted": self.aborted,
+            "signal": None if self.exit_signal is None else signal.Signals(self.exit_signal).name,
             "ticks": self.ticks.to_json(),
         }
 
@@ -209,7 +220,8 @@ class Run:
     ``devices`` the bundle from :func:`drivers.registry.create_devices` (connected here,
     not closed: the caller owns them). ``timeout`` bounds the run's wall time (None:
     no bound); ``on_tick(tree, seconds)`` is called after every tick (a live view);
-    ``on_event`` receives :class:`RunEvent` objects.
+    ``on_event`` receives :class:`RunEvent` objects. ``handle_sigint``: turn Ctrl-C and
+    SIGTERM into an abort while the run ticks (main thread only).
     """
 
     def __init__(
@@ -236,6 +248,7 @@ class Run:
         self.on_event = on_event
         self._abort = threading.Event()
         self._abort_reason: str | None = None
+        self._abort_signal: int | None = None
         self._pause = threading.Event()
         self._pause_reason: str | None = None
         self._resume_reason: str | None = None
@@ -270,10 +283,17 @@ class Run:
         """True between :meth:`pause` and :meth:`resume`."""
         return self._pause.is_set()
 
-    def _on_sigint(self, signum: int, frame: FrameType | None) -> None:
-        # A second Ctrl-C while the first is being handled falls back to the default.
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        self.abort(reason="Ctrl-C")
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        if signum == signal.SIGINT:
+            # A second Ctrl-C while the first is being handled falls back to the default.
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+        if not self._abort.is_set():
+            self._abort_signal = signum
+        self.abort(reason=_ABORT_SIGNALS.get(signum, f"signal {signum}"))
+
+    def _install_signal_handlers(self) -> dict[int, Any]:
+        """Abort on Ctrl-C and SIGTERM; the handlers they replace, to put back."""
+        return {sig: signal.signal(sig, self._on_signal) for sig in _ABORT_SIGNALS}
 
     def execute(self) -> RunReport:
         """Connect, set up, tick until the tree ends or the run is aborted; report."""
@@ -281,10 +301,10 @@ class Run:
         self.devices.connect()
         bb.reset(action=self.action, strategy=self.strategy)
         self.tree.setup(devices=self.devices)
-        previous = None
+        previous: dict[int, Any] = {}
         install = self.handle_sigint and threading.current_thread() is threading.main_thread()
         if install:
-            previous = signal.signal(signal.SIGINT, self._on_sigint)
+            previous = self._install_signal_handlers()
         watcher = _EventWatcher(self.on_event)
         try:
             self._tick_until_done(started=started, watcher=watcher)
@@ -292,11 +312,10 @@ class Run:
             self._safe_stop()
             raise
         finally:
-            if install:
+            for sig, handler in previous.items():
                 # None: the previous handler was not set from Python; restore the default.
-                signal.signal(
-                    signal.SIGINT, previous if previous is not None else signal.default_int_handler
-                )
+                default = signal.default_int_handler if sig == signal.SIGINT else signal.SIG_DFL
+                signal.signal(sig, handler if handler is not None else default)
         if self.aborted:
             self._safe_stop()
             watcher.check()
@@ -368,6 +387,7 @@ class Run:
             aborted=self.aborted,
             abort_reason=self._abort_reason,
             ticks=ticks,
+            exit_signal=self._abort_signal if self.aborted else None,
         )
 
 

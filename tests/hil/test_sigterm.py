@@ -1,0 +1,206 @@
+"""SIGTERM (what systemd and docker send) ends a run as Ctrl-C does (issue 15, item 5).
+
+The run gets the signal in a child process, mid-pick: it must stop the arm first,
+cancel the jobs, write ``run_ended`` to its recording, print its summary and exit 143
+(128 + SIGTERM). Before the fix the child died of the signal at once: no stop, the
+motion ran on, and the recording had no end.
+
+- the run loop alone: the macgyver tree with mock devices in a child process;
+- the command: ``executive run --backend hardware`` in a child process, driving device
+  nodes served by this test over zenoh on loopback (the simulator's camera and SCiO, a
+  mock arm whose pick never ends, so that the stop and cancel are seen at the node).
+
+Every wait is on an event: a line the child printed, a command the node received, the
+child's exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from drivers.arm.mock import MockArm
+from drivers.zenoh_common.node import serve
+from drivers.zenoh_common.session import ZenohOptions, open_session
+from executive.trees.run_loop import EXIT_TERMINATED
+from tests import ports
+
+pytestmark = pytest.mark.timeout(120)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def wait_until(condition: Callable[[], bool], *, within: float, what: str) -> float:
+    """Seconds until ``condition()`` held (fails after ``within``: a bound, not a guess)."""
+    started = time.monotonic()
+    while not condition():
+        assert time.monotonic() - started < within, f"{what}: not reached within {within} s"
+        time.sleep(0.005)
+    return time.monotonic() - started
+
+
+class Child:
+    """A child process whose stdout lines arrive as they are printed."""
+
+    def __init__(self, command: list[str]) -> None:
+        self.process = subprocess.Popen(
+            command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        self.lines: list[str] = []
+        self._seen = threading.Condition()
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self) -> None:
+        assert self.process.stdout is not None
+        for line in self.process.stdout:
+            with self._seen:
+                self.lines.append(line.rstrip("\n"))
+                self._seen.notify_all()
+
+    def wait_for(self, text: str, *, within: float) -> None:
+        with self._seen:
+            if not self._seen.wait_for(lambda: text in self.lines, timeout=within):
+                pytest.fail(f"the child never printed {text!r}: {self.lines[-20:]}")
+
+    def finish(self, *, within: float) -> tuple[int, str]:
+        """Wait for the exit; its code and stderr."""
+        try:
+            _, stderr = self.process.communicate(timeout=within)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            _, stderr = self.process.communicate(timeout=10)
+            pytest.fail(f"the child did not exit within {within} s of SIGTERM: {stderr[-2000:]}")
+        return self.process.returncode, stderr
+
+    def kill(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.communicate(timeout=10)
+
+
+_RUN_LOOP_CHILD = textwrap.dedent(
+    """
+    import json, math, sys
+    from drivers.arm.mock import MockArm
+    from tests.tree import finish, make_run, mock_devices
+    arm = MockArm()
+    arm.script.add("pick", seconds=math.inf)  # the first pick never ends by itself
+    run = make_run(devices=mock_devices(arm=arm), handle_sigint=True, timeout=60.0)
+    announced = []
+    def on_tick(tree, seconds):
+        if not announced and any(call[0] == "pick" for call in arm.calls):
+            announced.append(True)
+            print("picking", flush=True)
+    run.on_tick = on_tick
+    report = finish(run)
+    (pick,) = [job for job in arm.script.jobs if job.hangs]
+    print("REPORT " + json.dumps({
+        "exit_code": report.exit_code, "abort_reason": report.abort_reason,
+        "signal": report.to_json()["signal"], "stops": arm.stops,
+        "pick_cancelled": pick.cancelled(),
+        "attempts": [(a.rank, a.outcome) for a in report.attempts],
+    }), flush=True)
+    sys.exit(report.exit_code)
+    """
+)
+
+
+def _report(lines: list[str]) -> dict:
+    (line,) = [line for line in lines if line.startswith("REPORT ")]
+    return json.loads(line.removeprefix("REPORT "))
+
+
+def test_sigterm_aborts_the_run_loop_like_ctrl_c() -> None:
+    child = Child([sys.executable, "-c", _RUN_LOOP_CHILD])
+    try:
+        child.wait_for("picking", within=60)
+        os.kill(child.process.pid, signal.SIGTERM)
+        code, stderr = child.finish(within=20)
+    finally:
+        child.kill()
+    print(f"exit {code}; {child.lines[-3:]}")
+    assert code == EXIT_TERMINATED == 143, stderr[-2000:]
+    report = _report(child.lines)
+    assert report["exit_code"] == 143 and report["signal"] == "SIGTERM"
+    assert report["abort_reason"] == "SIGTERM"
+    assert report["stops"] == 1 and report["pick_cancelled"]
+    assert report["attempts"] == [[1, "failed"]]
+
+
+@pytest.mark.slow
+def test_sigterm_mid_pick_stops_the_arm_and_ends_the_recording(tmp_path: Path) -> None:
+    """``executive run --backend hardware`` against nodes served here; SIGTERM mid-pick."""
+    from executive.commands.run import sim_world_settings
+    from executive.commands.serve_sim import build_devices
+    from executive.config import load_robot_config
+
+    scene = "squeegee-demo"
+    settings = sim_world_settings(
+        argparse.Namespace(action="squeegee", seed=None, scene=scene, objects=None, gui=False),
+        load_robot_config("sim"),
+    )
+    sim = build_devices(settings)  # the simulator's camera and SCiO; its arm stays unused
+    arm = MockArm()
+    arm.script.add("pick", seconds=math.inf)
+    endpoint = ports.endpoint()
+    robot = "term"
+    session = open_session(ZenohOptions(listen=(endpoint,), robot=robot))
+    nodes = []
+    child = None
+    try:
+        sim.connect()
+        nodes = serve(session, {"arm": arm, "camera": sim.camera, "scio": sim.scio}, robot=robot)
+        record = tmp_path / "run.jsonl"
+        command = [
+            *(sys.executable, "-m", "executive", "run", "--action", "squeegee"),
+            *("--backend", "hardware", "--scene", scene, "--connect", endpoint),
+            *("--robot", robot, "--no-publish", "--record", str(record), "--json"),
+        ]
+        began = time.monotonic()
+        child = Child(command)
+        wait_until(
+            lambda: (
+                any(call[0] == "pick" for call in arm.calls) or child.process.poll() is not None
+            ),
+            within=100,
+            what="the run's first pick",
+        )
+        assert child.process.poll() is None, child.finish(within=5)
+        reached = time.monotonic() - began
+        arm_node = nodes[0]
+        os.kill(child.process.pid, signal.SIGTERM)
+        code, stderr = child.finish(within=30)
+    finally:
+        if child is not None:
+            child.kill()
+        for node in reversed(nodes):
+            node.close()
+        session.close()
+        sim.close()
+    print(f"the pick began {reached:.1f} s into the run; SIGTERM then: exit {code}")
+    print("\n".join(stderr.splitlines()[-5:]))
+    assert code == 143, stderr[-3000:]
+    # The executive sent the stop (before the fix nothing was sent: the pick ran on).
+    operations = [request.operation for request in arm_node.requests]
+    assert "stop" in operations, operations
+    (pick,) = [job for job in arm.script.jobs if job.hangs]
+    assert pick.cancelled() and arm.holding == []
+    # The summary was printed (one JSON document), and the recording ends with run_ended.
+    summary = json.loads("\n".join(child.lines))
+    assert summary["aborted"] and summary["signal"] == "SIGTERM"
+    assert summary["end_reason"] == "aborted: SIGTERM"
+    last = json.loads(record.read_text().splitlines()[-1])
+    print(f"last recorded line: {json.dumps(last)[:300]}")
+    assert last.get("event") == "run_ended" or last.get("kind") == "run_ended", last
