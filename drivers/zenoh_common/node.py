@@ -737,7 +737,10 @@ class DeviceNode:
             for entry in running:
                 entry.job.cancel()
         self.dead_man_stops.append(reason)
-        _log.warning(
+        # An executive that ended cleanly (nothing running) is routine; one that vanished
+        # mid-operation is what the dead-man stop is for.
+        _log.log(
+            logging.WARNING if running else logging.INFO,
             "%s: dead-man stop: %s; %d operation(s) cancelled, the lease is free",
             self.keys.prefix,
             reason,
