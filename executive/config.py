@@ -31,7 +31,9 @@ optional ``[sim]`` section for the simulated world::
                           # camera, or serve-sim with --scene/--objects), else "toolweb"
 
 Every device key but ``backend`` is the backend's own setting (see its module in
-``drivers/``). A device without ``backend`` uses the one ``--backend`` implies:
+``drivers/``); the types of the keys backends share (numbers such as ``speed``,
+``scan_seconds`` and the timeouts, names, flags) are checked here, so a wrong one is
+a ConfigError naming the file, section and key. A device without ``backend`` uses the one ``--backend`` implies:
 ``sim`` -> the "sim" backends; ``hardware`` -> the "zenoh" backends, when they are
 installed (``drivers/arm/zenoh.py`` and the others), else a ConfigError.
 """
