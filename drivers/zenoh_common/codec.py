@@ -97,8 +97,9 @@ class LimitExceeded(ProtocolError):
     A node answers it with error code ``too_large`` (fields ``what``, ``limit``, ``size``).
     """
 
-    def __init__(self, what: str, *, limit: int, size: int) -> None:
-        super().__init__(f"{what} is {size}, more than the protocol allows ({limit})")
+    def __init__(self, what: str, *, limit: int, size: int, at_least: bool = False) -> None:
+        over = "over " if at_least else ""
+        super().__init__(f"{what} is {over}{size}; the protocol allows at most {limit}")
         self.what = what
         self.limit = limit
         self.size = size
@@ -278,7 +279,10 @@ def _load_json(data: bytes, *, what: str) -> dict[str, Any]:
         raise ProtocolError(f"{what} is not JSON ({error}); starts with {start!r}") from error
     except RecursionError as error:  # nested deeper than the parser's own recursion limit
         raise LimitExceeded(
-            f"the {what}'s JSON nesting depth", limit=MAX_JSON_DEPTH, size=sys.getrecursionlimit()
+            f"the {what}'s JSON nesting depth",
+            limit=MAX_JSON_DEPTH,
+            size=sys.getrecursionlimit(),
+            at_least=True,
         ) from error
     if not isinstance(value, dict):
         raise ProtocolError(f"{what} must be a JSON object, got {type(value).__name__}")
@@ -585,6 +589,25 @@ ERROR_CODES = (
 )
 
 
+class NodeRefused(DeviceError):
+    """The node refused a request before doing anything: another executive holds its lease
+    (``lease_held``), its workers are all busy (``busy``), the request is past a limit
+    (``too_large``). A device fault (exit code 3) whose message says what to do instead of
+    pointing at the device."""
+
+    CODES = ("lease_held", "busy", "too_large")
+
+    def __init__(self, *, device: str, operation: str, code: str, detail: str) -> None:
+        DeviceFault.__init__(
+            self,
+            f"{device}: cannot {operation} ({code}): {detail}",
+            device=device,
+            operation=operation,
+        )
+        self.detail = detail
+        self.code = code
+
+
 def error_to_wire(error: BaseException) -> WireError:
     """The wire form of an error a device raised (anything unexpected is "internal")."""
     message = str(error)
@@ -653,6 +676,8 @@ def error_from_wire(error: WireError, *, device: str, operation: str) -> Macgyve
         return TaskFailure(error.message, operation=text("operation", operation))
     if code == "cancelled":
         return JobCancelled(description=f"{device}: {operation}")
+    if code in NodeRefused.CODES:
+        return NodeRefused(device=device, operation=operation, code=code, detail=detail)
     device_code = fields.get("code") if code == "device_error" else code
     return DeviceError(
         device=device,

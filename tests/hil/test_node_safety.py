@@ -16,6 +16,7 @@ a counter of the mock device), bounded by a generous limit; nothing waits a gues
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -399,3 +400,40 @@ def test_the_node_stops_the_arm_when_its_executive_dies_or_freezes(
     expected = "token" if fault == "SIGKILL" else "sent nothing for"
     assert expected in node.dead_man_stops[0]
     assert time.monotonic() - began < 5.0
+
+
+@pytest.mark.slow
+def test_a_second_run_on_a_leased_arm_exits_3_and_the_first_goes_on(tmp_path) -> None:
+    """Two ``executive run --backend hardware`` on one robot: the second is refused at
+    connect (exit 3, lease_held) while the first is mid-pick; the first is untouched.
+    Before the fix both drove the arm (the second ran on into its own pick)."""
+    from tests.hil.test_sigterm import Child as RunChild
+    from tests.hil.test_sigterm import run_command, served_scene
+
+    arm = MockArm()
+    arm.script.add("pick", seconds=math.inf)  # the first run's pick never ends by itself
+    with served_scene(arm) as (endpoint, _nodes):
+        first = RunChild(run_command(endpoint, tmp_path / "first.jsonl"))
+        second = None
+        try:
+            wait_until(
+                lambda: (
+                    any(call[0] == "pick" for call in arm.calls) or first.process.poll() is not None
+                ),
+                within=100,
+                what="the first run's pick",
+            )
+            assert first.process.poll() is None, first.finish(within=5)
+            second = RunChild(run_command(endpoint, tmp_path / "second.jsonl"))
+            code, stderr = second.finish(within=100)
+            print(f"second run: exit {code}: {stderr.strip().splitlines()[-1]}")
+            assert code == 3, stderr[-3000:]
+            assert "lease_held" in stderr and "another executive" in stderr
+            assert first.process.poll() is None  # the first run goes on, mid-pick
+            assert [call[0] for call in arm.calls].count("pick") == 1
+            os.kill(first.process.pid, signal.SIGTERM)
+            assert first.finish(within=30)[0] == 143
+        finally:
+            first.kill()
+            if second is not None:
+                second.kill()

@@ -26,7 +26,8 @@ import sys
 import textwrap
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -139,56 +140,70 @@ def test_sigterm_aborts_the_run_loop_like_ctrl_c() -> None:
     assert report["attempts"] == [[1, "failed"]]
 
 
-@pytest.mark.slow
-def test_sigterm_mid_pick_stops_the_arm_and_ends_the_recording(tmp_path: Path) -> None:
-    """``executive run --backend hardware`` against nodes served here; SIGTERM mid-pick."""
+SCENE = "squeegee-demo"
+ROBOT = "term"
+
+
+@contextmanager
+def served_scene(arm: MockArm) -> Iterator[tuple[str, list]]:
+    """The simulator's camera and SCiO for the squeegee demo scene and ``arm``, served as
+    device nodes on a free loopback port; yields the endpoint and the nodes (arm first)."""
     from executive.commands.run import sim_world_settings
     from executive.commands.serve_sim import build_devices
     from executive.config import load_robot_config
 
-    scene = "squeegee-demo"
     settings = sim_world_settings(
-        argparse.Namespace(action="squeegee", seed=None, scene=scene, objects=None, gui=False),
+        argparse.Namespace(action="squeegee", seed=None, scene=SCENE, objects=None, gui=False),
         load_robot_config("sim"),
     )
     sim = build_devices(settings)  # the simulator's camera and SCiO; its arm stays unused
-    arm = MockArm()
-    arm.script.add("pick", seconds=math.inf)
     endpoint = ports.endpoint()
-    robot = "term"
-    session = open_session(ZenohOptions(listen=(endpoint,), robot=robot))
+    session = open_session(ZenohOptions(listen=(endpoint,), robot=ROBOT))
     nodes = []
-    child = None
     try:
         sim.connect()
-        nodes = serve(session, {"arm": arm, "camera": sim.camera, "scio": sim.scio}, robot=robot)
-        record = tmp_path / "run.jsonl"
-        command = [
-            *(sys.executable, "-m", "executive", "run", "--action", "squeegee"),
-            *("--backend", "hardware", "--scene", scene, "--connect", endpoint),
-            *("--robot", robot, "--no-publish", "--record", str(record), "--json"),
-        ]
-        began = time.monotonic()
-        child = Child(command)
-        wait_until(
-            lambda: (
-                any(call[0] == "pick" for call in arm.calls) or child.process.poll() is not None
-            ),
-            within=100,
-            what="the run's first pick",
-        )
-        assert child.process.poll() is None, child.finish(within=5)
-        reached = time.monotonic() - began
-        arm_node = nodes[0]
-        os.kill(child.process.pid, signal.SIGTERM)
-        code, stderr = child.finish(within=30)
+        nodes = serve(session, {"arm": arm, "camera": sim.camera, "scio": sim.scio}, robot=ROBOT)
+        yield endpoint, nodes
     finally:
-        if child is not None:
-            child.kill()
         for node in reversed(nodes):
             node.close()
         session.close()
         sim.close()
+
+
+def run_command(endpoint: str, record: Path) -> list[str]:
+    """``executive run --backend hardware`` against the served scene, with --json."""
+    return [
+        *(sys.executable, "-m", "executive", "run", "--action", "squeegee"),
+        *("--backend", "hardware", "--scene", SCENE, "--connect", endpoint),
+        *("--robot", ROBOT, "--no-publish", "--record", str(record), "--json"),
+    ]
+
+
+@pytest.mark.slow
+def test_sigterm_mid_pick_stops_the_arm_and_ends_the_recording(tmp_path: Path) -> None:
+    """``executive run --backend hardware`` against nodes served here; SIGTERM mid-pick."""
+    arm = MockArm()
+    arm.script.add("pick", seconds=math.inf)
+    with served_scene(arm) as (endpoint, nodes):
+        record = tmp_path / "run.jsonl"
+        began = time.monotonic()
+        child = Child(run_command(endpoint, record))
+        try:
+            wait_until(
+                lambda: (
+                    any(call[0] == "pick" for call in arm.calls) or child.process.poll() is not None
+                ),
+                within=100,
+                what="the run's first pick",
+            )
+            assert child.process.poll() is None, child.finish(within=5)
+            reached = time.monotonic() - began
+            arm_node = nodes[0]
+            os.kill(child.process.pid, signal.SIGTERM)
+            code, stderr = child.finish(within=30)
+        finally:
+            child.kill()
     print(f"the pick began {reached:.1f} s into the run; SIGTERM then: exit {code}")
     print("\n".join(stderr.splitlines()[-5:]))
     assert code == 143, stderr[-3000:]
