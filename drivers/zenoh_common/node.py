@@ -810,10 +810,12 @@ def serve(
     *,
     robot: str = "sim",
     faults: Mapping[str, NodeFaults] | None = None,
+    deadman_timeout: float | None = None,
 ) -> list[DeviceNode]:
     """Start one node per device (a mapping gives each its kind); close them all on failure.
 
     The nodes share one lock: devices served together may share one world.
+    ``deadman_timeout``: see :class:`DeviceNode` (None: the lease holder's token only).
     """
     items = devices.items() if isinstance(devices, Mapping) else [(None, d) for d in devices]
     lock = threading.RLock()
@@ -827,6 +829,7 @@ def serve(
                 kind=kind,
                 faults=(faults or {}).get(kind or device_kind(device)),
                 lock=lock,
+                deadman_timeout=deadman_timeout,
             )
             nodes.append(node.start())
     except BaseException:
