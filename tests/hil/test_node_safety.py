@@ -364,7 +364,9 @@ class Child:
 
     def wait_for(self, text: str, *, within: float) -> None:
         with self._seen:
-            if not self._seen.wait_for(lambda: text in self.lines, timeout=within):
+            # A substring: a line the child printed may share a line with another one.
+            seen = lambda: any(text in line for line in self.lines)  # noqa: E731
+            if not self._seen.wait_for(seen, timeout=within):
                 pytest.fail(f"the executive never printed {text!r}: {self.lines}")
 
     def kill(self) -> None:

@@ -72,7 +72,9 @@ class Child:
 
     def wait_for(self, text: str, *, within: float) -> None:
         with self._seen:
-            if not self._seen.wait_for(lambda: text in self.lines, timeout=within):
+            # A substring: a line the child printed may share a line with another one.
+            seen = lambda: any(text in line for line in self.lines)  # noqa: E731
+            if not self._seen.wait_for(seen, timeout=within):
                 pytest.fail(f"the child never printed {text!r}: {self.lines[-20:]}")
 
     def finish(self, *, within: float) -> tuple[int, str]:
@@ -119,8 +121,8 @@ _RUN_LOOP_CHILD = textwrap.dedent(
 
 
 def _report(lines: list[str]) -> dict:
-    (line,) = [line for line in lines if line.startswith("REPORT ")]
-    return json.loads(line.removeprefix("REPORT "))
+    (line,) = [line for line in lines if "REPORT {" in line]
+    return json.loads(line[line.index("REPORT {") + len("REPORT ") :])
 
 
 def test_sigterm_aborts_the_run_loop_like_ctrl_c() -> None:
