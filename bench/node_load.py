@@ -1,9 +1,10 @@
 """A device node under a burst of queries: its threads and memory before, during and after.
 
-Run: ``python bench/node_load.py [--queries 400] [--delay 0.3]``. A device node serving a
-mock arm (each ``move_home`` takes ``--delay`` seconds) runs in a child process on a free
-loopback port; this process connects as the executive does (holding the node's lease)
-and sends ``--queries`` commands at once, then waits for every answer. The child's
+Run: ``python bench/node_load.py [--queries 400] [--delay 0.3] [--points N]``. A device
+node serving a mock arm (each command takes ``--delay`` seconds) runs in a child process
+on a free loopback port; this process connects as the executive does (holding the node's
+lease) and sends ``--queries`` commands at once, then waits for every answer: ``move_home``,
+or with ``--points N`` a ``pick`` of an object of N points (24 bytes each on the wire). The child's
 threads and resident memory (``/proc/<pid>/status``) are read before the burst, sampled
 every 5 ms during it (the peak), once every answer has arrived, and again ``--idle``
 seconds later (the node's idle workers exit after 2 s). Prints how the answers went:
@@ -23,7 +24,10 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
+
 from drivers.arm.mock import MockArm
+from drivers.arm.protocol import ObjectRef
 from drivers.arm.zenoh import ZenohArm
 from drivers.errors import MacgyverError
 from drivers.zenoh_common.node import DeviceNode
@@ -42,7 +46,8 @@ def free_endpoint() -> str:
 def serve(endpoint: str, delay: float) -> DeviceNode:
     """Serve a mock arm whose move_home takes ``delay`` seconds."""
     session = open_session(ZenohOptions(listen=(endpoint,), robot=ROBOT))
-    return DeviceNode(session, MockArm(delays={"move_home": delay}), robot=ROBOT).start()
+    arm = MockArm(delays={"move_home": delay, "pick": delay})
+    return DeviceNode(session, arm, robot=ROBOT).start()
 
 
 def usage(pid: int) -> tuple[int, float]:
@@ -59,6 +64,9 @@ def main() -> int:
     parser.add_argument("--queries", type=int, default=400, help="commands sent at once")
     parser.add_argument("--delay", type=float, default=0.3, help="seconds each one takes")
     parser.add_argument("--idle", type=float, default=3.0, help="seconds to wait afterwards")
+    parser.add_argument(
+        "--points", type=int, default=0, help="send picks of an object of N points instead"
+    )
     parser.add_argument("--serve", metavar="EP", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.serve:
@@ -82,7 +90,12 @@ def main() -> int:
         arm.connect()
         before = usage(child.pid)
         began = time.monotonic()
-        jobs = [arm.move_home() for _ in range(args.queries)]
+        if args.points:
+            points = np.random.default_rng(0).normal(size=(args.points, 3))
+            target = ObjectRef(name="stick", centroid=(0.4, 0.0, 0.02), points=points)
+            jobs = [arm.pick(target=target) for _ in range(args.queries)]
+        else:
+            jobs = [arm.move_home() for _ in range(args.queries)]
         peak = before
         while not all(job.done() for job in jobs):
             now = usage(child.pid)
@@ -99,8 +112,9 @@ def main() -> int:
                 outcomes["served"] += 1
             except MacgyverError as error:
                 outcomes[str(getattr(error, "code", None) or type(error).__name__)] += 1
+        what = f"pick of {args.points} points" if args.points else "move_home"
         print(
-            f"device node in a child process, zenoh {endpoint}: {args.queries} move_home at once "
+            f"device node in a child process, zenoh {endpoint}: {args.queries} {what} at once "
             f"({args.delay} s each), all answered in {took:.2f} s: "
             + ", ".join(f"{count} {what}" for what, count in sorted(outcomes.items()))
         )

@@ -44,7 +44,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import zenoh
@@ -86,6 +86,8 @@ _log = logging.getLogger(__name__)
 Encoded = tuple[dict[str, Any], dict[str, BulkArray]]
 _MAX_POLL = 0.01
 _KEEP = 1000
+# Of the requests kept, only the latest few keep their arrays (a cloud can be megabytes).
+_KEEP_ARRAYS = 8
 #: Largest request a node reads, in bytes. A pick's target cloud of 100k points is 2.4 MB,
 #: an attach carries two clouds; the camera's frames travel in replies, not requests.
 MAX_REQUEST_BYTES = 8 * 2**20
@@ -395,6 +397,7 @@ class DeviceNode:
         self._last_published = 0.0
         # The latest requests and answers, for tests and logs.
         self.requests: deque[Request] = deque(maxlen=_KEEP)
+        self._requests_lock = threading.Lock()
         # (operation, request id, monotonic time) of each answer sent.
         self.replies_sent: deque[tuple[str, str, float]] = deque(maxlen=_KEEP)
         self.started = False
@@ -568,7 +571,7 @@ class DeviceNode:
             return _limit_reply(peek_request_id(payload), operation, error)
         except ProtocolError as error:
             return _error_reply(peek_request_id(payload), operation, "bad_request", str(error))
-        self.requests.append(request)
+        self._remember(request)
         if request.operation != operation:
             detail = f"request names {preview(request.operation)} but was sent to {query.key_expr}"
             return _error_reply(request.request_id, operation, "bad_request", detail)
@@ -604,6 +607,15 @@ class DeviceNode:
                 # The state changed with the operation: publish it before the answer.
                 self._publish_state(force=True)
         return Reply(request.request_id, operation, result, arrays)
+
+    def _remember(self, request: Request) -> None:
+        """Keep ``request`` for tests and logs; older ones lose their arrays."""
+        with self._requests_lock:
+            self.requests.append(request)
+            if len(self.requests) > _KEEP_ARRAYS:
+                older = self.requests[-_KEEP_ARRAYS - 1]
+                if older.arrays:
+                    self.requests[-_KEEP_ARRAYS - 1] = replace(older, arrays={})
 
     def _finish(self, request: Request, job: Job[Any]) -> Any:
         """Wait for ``job`` (enforcing the request's timeout) and return its result."""
