@@ -323,6 +323,29 @@ def _warn_wide_listeners(config: zenoh.Config) -> None:
             )
 
 
+def certificate_name(options: ZenohOptions) -> str | None:
+    """The common name of the client certificate a session from ``options`` presents
+    (TLS with ``enable_mtls`` and ``connect_certificate``), or None."""
+    config = build_config(options)
+    if _setting(config, "transport/link/tls/enable_mtls") is not True:
+        return None
+    path = _setting(config, "transport/link/tls/connect_certificate")
+    if not isinstance(path, str):
+        return None
+    import ssl
+
+    try:
+        # The standard library's own PEM decoder (the one ssl uses for its tests).
+        decoded = ssl._ssl._test_decode_cert(path)  # type: ignore[attr-defined]
+    except (AttributeError, OSError, ssl.SSLError) as error:
+        raise ConfigError(f"cannot read the client certificate {path}: {error}") from error
+    for entry in decoded.get("subject", ()):
+        for key, value in entry:
+            if key == "commonName":
+                return str(value)
+    return None
+
+
 _PORT_IN_USE = re.compile(r"(?:bound to|listener on) (\S+?):? .*(?:in use|os error 98)", re.I)
 
 

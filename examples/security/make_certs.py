@@ -17,7 +17,8 @@ writes into OUT_DIR:
   executive records for a control;
 - ``node.json5``, ``executive.json5``, ``executive-monitoring.json5`` and one
   ``<common name>.json5`` per person, rendered from the templates beside this script
-  (``${CERTS}``, ``${NAME}``, ``${OPERATORS}``, ``${VIEWERS}`` replaced).
+  (``${CERTS}``, ``${NAME}``, ``${OPERATORS}``, ``${VIEWERS}`` replaced, and one
+  access-control rule per operator for its own control key in place of ``${STEER_...}``).
 
 Needs the ``cryptography`` package (the project's ``dev`` extra; ``pip install
 cryptography`` elsewhere). docs/security.md says how the pieces are deployed.
@@ -166,12 +167,38 @@ def _names(names: Sequence[str]) -> str:
     return ", ".join(json.dumps(name) for name in names)
 
 
+def _steering(operators: Sequence[str]) -> dict[str, str]:
+    """Per operator: a rule letting it query only its own control key, its subject, and
+    the policy joining the two (the "${STEER_...}" placeholders)."""
+    rules, subjects, policies = [], [], []
+    for name in operators:
+        rule = f"steer as {name}"
+        rules.append(
+            {
+                "id": rule,
+                "permission": "allow",
+                "flows": ["ingress", "egress"],
+                "messages": ["query", "reply"],
+                "key_exprs": [f"macgyver/*/executive/control/{name}"],
+            }
+        )
+        subjects.append({"id": name, "cert_common_names": [name]})
+        policies.append({"rules": [rule], "subjects": [name]})
+    return {
+        '"${STEER_RULES}"': ", ".join(json.dumps(rule) for rule in rules),
+        '"${STEER_SUBJECTS}"': ", ".join(json.dumps(subject) for subject in subjects),
+        '"${STEER_POLICIES}"': ", ".join(json.dumps(policy) for policy in policies),
+    }
+
+
 def render(
     template: str, *, folder: Path, name: str, operators: Sequence[str], viewers: Sequence[str]
 ) -> str:
     """A template's text with its placeholders filled in."""
     text = template.replace('"${OPERATORS}"', _names(operators))
     text = text.replace('"${VIEWERS}"', _names(viewers))
+    for placeholder, value in _steering(operators).items():
+        text = text.replace(placeholder, value)
     text = text.replace("${CERTS}", json.dumps(str(folder))[1:-1])
     return text.replace("${NAME}", name)
 

@@ -15,7 +15,12 @@ from __future__ import annotations
 
 import argparse
 
-from drivers.zenoh_common.session import add_zenoh_flags, open_session, options_from_args
+from drivers.zenoh_common.session import (
+    add_zenoh_flags,
+    certificate_name,
+    open_session,
+    options_from_args,
+)
 from executive.monitoring.control import COMMANDS, default_source, send_control
 from executive.monitoring.publisher import MONITOR_ENDPOINT
 from executive.output import Output
@@ -50,6 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, out: Output) -> int:
     """Send the control and print the answer."""
     options = options_from_args(args, default_connect=(MONITOR_ENDPOINT,))
+    # With a client certificate, ask on the key of its common name (docs/security.md).
+    identity = certificate_name(options)
     session = open_session(options)
     try:
         try:
@@ -59,6 +66,7 @@ def run(args: argparse.Namespace, out: Output) -> int:
                 command=args.control,
                 source=args.source or default_source(),
                 timeout=args.timeout,
+                identity=identity,
             )
         except ValueError as error:
             raise ConfigError(str(error)) from error

@@ -13,12 +13,17 @@ zenoh links. A link opened with a client certificate (TLS with ``enable_mtls``) 
 the certificate's common name, checked by TLS against the configured CA: that name is the
 recorded ``source``, with ``authenticated: true``. Anything else (plain TCP, a session
 reached through a router, no source info) is recorded as ``"unauthenticated"``; the
-payload's ``source`` is kept as ``claimed_source``, for what it is worth. zenoh 1.x does
-not tell a queryable which link a query came in on, so the session id is the sender's own
-claim: among holders of certificates that the access-control rules let send controls,
-one could name another's session. Who may pause and abort at all is decided by zenoh's
-access control (docs/security.md, examples/security/): a query the rules deny never
-reaches this queryable.
+payload's ``source`` is kept as ``claimed_source``, for what it is worth.
+
+zenoh 1.x does not tell a queryable which link a query came in on, so the session id is
+the sender's own claim. What binds it: a sender with a certificate asks on
+``.../control/<its common name>``, and the executive takes such a control only when that
+name is the certificate of the session it names (else it refuses it). Access-control
+rules that let each operator's certificate query only its own key (as the example's do)
+then leave no way to be recorded under another's name: naming alice's session on one's
+own key is refused here, and asking on alice's key is refused by zenoh. Who may pause and
+abort at all is decided by those rules (docs/security.md, examples/security/): a query
+they deny never reaches this queryable.
 
 - pause: :meth:`Run.pause` — the tree is not ticked from the next tick on;
 - resume: :meth:`Run.resume`;
@@ -129,9 +134,11 @@ class ControlServer:
         self._on_command = on_command
         self._lock = threading.Lock()
         self.received: list[dict[str, Any]] = []
+        self.refused: list[dict[str, Any]] = []
         self.session = session
+        # ``control`` and ``control/<common name>`` (``**`` matches no chunk too).
         self._queryable = session.declare_queryable(
-            self.key, zenoh.handlers.Callback(self._on_query)
+            f"{self.key}/**", zenoh.handlers.Callback(self._on_query)
         )
 
     def _state(self) -> str:
@@ -184,13 +191,28 @@ class ControlServer:
             command = str(request.get("command", ""))
             claimed = request.get("source")
             sender = sender_of(self.session, query, None if claimed is None else str(claimed))
+            self._check_named(str(query.key_expr), sender, command)
             answer = self.handle(command, sender)
         except (ValueError, UnicodeDecodeError) as error:
             with contextlib.suppress(zenoh.ZError):
                 query.reply_err(json.dumps({"ok": False, "error": str(error)}).encode())
             return
         with contextlib.suppress(zenoh.ZError):
-            query.reply(self.key, json.dumps(answer).encode())
+            query.reply(query.key_expr, json.dumps(answer).encode())
+
+    def _check_named(self, key: str, sender: Sender, command: str) -> None:
+        """A control on ``control/<name>`` must come from the session whose certificate is
+        ``name``; ValueError (refused, and kept in :attr:`refused`) otherwise."""
+        if key == self.key:
+            return
+        named = key.removeprefix(self.key + "/")
+        if sender.authenticated and sender.identity == named:
+            return
+        who = f"certificate {sender.identity!r}" if sender.authenticated else "no certificate"
+        self.refused.append({"command": command, "named": named, **sender.record()})
+        raise ValueError(
+            f"the control names {named!r} but the session it came from has {who}; refused"
+        )
 
     def close(self) -> None:
         """Stop serving; idempotent."""
@@ -223,8 +245,12 @@ def send_control(
     command: str,
     source: str | None = None,
     timeout: float = 3.0,
+    identity: str | None = None,
 ) -> dict[str, Any]:
     """Send a control and wait for the executive's answer.
+
+    ``identity``: the common name of this session's client certificate (see
+    :func:`certificate_name`); the control then goes to ``control/<identity>``.
 
     DeviceUnavailable when no executive answers (none holds the liveliness token, or
     it did not answer in ``timeout``); ValueError when it refused the control.
@@ -232,7 +258,7 @@ def send_control(
     if command not in COMMANDS:
         raise ValueError(f"unknown control {command!r} (known: {', '.join(COMMANDS)})")
     payload = json.dumps({"command": command, "source": source or default_source()}).encode()
-    key = control_key(robot)
+    key = control_key(robot, identity)
     # A fresh session learns of the executive's queryable shortly after it connects: wait
     # for its token (declared after the queryable) before asking.
     started = time.monotonic()

@@ -7,7 +7,9 @@ Keys (docs/protocol.md reserves ``macgyver/<robot>/executive/...`` for these):
                                            is a queryable answering the latest snapshot, so
                                            a monitor that joins mid-run has it at once
 ``macgyver/<robot>/executive/alive``       liveliness token, held while the executive runs
-``macgyver/<robot>/executive/control``     operator controls (see :mod:`.control`)
+``macgyver/<robot>/executive/control``     operator controls (see :mod:`.control`); a
+                                           sender with a certificate asks on
+                                           ``.../control/<its common name>``
 =========================================  =================================================
 
 :class:`SnapshotPublisher` never blocks the tick: :meth:`~SnapshotPublisher.offer`
@@ -32,7 +34,7 @@ from typing import Any
 
 import zenoh
 
-from drivers.zenoh_common.codec import DeviceKeys
+from drivers.zenoh_common.codec import DeviceKeys, check_chunk
 from executive.monitoring.snapshot import check_snapshot
 
 _log = logging.getLogger(__name__)
@@ -53,9 +55,11 @@ def snapshot_key(robot: str) -> str:
     return f"{executive_keys(robot).prefix}/snapshot"
 
 
-def control_key(robot: str) -> str:
-    """``macgyver/<robot>/executive/control``."""
-    return f"{executive_keys(robot).prefix}/control"
+def control_key(robot: str, identity: str | None = None) -> str:
+    """``macgyver/<robot>/executive/control``, or ``.../control/<identity>`` for a sender
+    that names its certificate's common name (access control can bind the one to the other)."""
+    key = f"{executive_keys(robot).prefix}/control"
+    return key if identity is None else f"{key}/{check_chunk(identity, what='identity')}"
 
 
 def encode(snapshot: dict[str, Any]) -> bytes:

@@ -43,7 +43,7 @@ from drivers.zenoh_common.session import ZenohOptions, open_session
 from executive.commands import control as control_command
 from executive.commands import monitor as monitor_command
 from executive.monitoring import attach_monitoring
-from executive.monitoring.control import send_control
+from executive.monitoring.control import default_source, send_control
 from executive.monitoring.publisher import ExecutiveWatcher, control_key, snapshot_key
 from executive.monitoring.recorder import read_recording
 from executive.output import Output
@@ -81,7 +81,7 @@ class Pki:
 @pytest.fixture(scope="module")
 def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
     make_certs = _load_make_certs()
-    issued = make_certs.generate(tmp_path_factory.mktemp("pki"))
+    issued = make_certs.generate(tmp_path_factory.mktemp("pki"), operators=["alice", "carol"])
     # Another CA's certificate under the operator's very name: an impersonation attempt.
     rogue = make_certs.generate(tmp_path_factory.mktemp("rogue"), operators=["alice"])
     return Pki(issued=issued, rogue=rogue)
@@ -321,6 +321,9 @@ def test_a_run_over_mtls_takes_controls_only_from_operators_by_certificate(
     viewer = open_session(
         ZenohOptions(config_file=pki.config("viewer-bob"), connect=(monitor_endpoint,))
     )
+    carol = open_session(
+        ZenohOptions(config_file=pki.config("operator-carol"), connect=(monitor_endpoint,))
+    )
     thread = threading.Thread(target=execute, daemon=True)
     thread.start()
     try:
@@ -329,7 +332,12 @@ def test_a_run_over_mtls_takes_controls_only_from_operators_by_certificate(
         assert watcher.feed.wait_for_snapshot(10.0) is not None
         # The operator pauses, claiming to be someone else: recorded as its certificate.
         answer = send_control(
-            operator, robot=ROBOT, command="pause", source="root@robot-console", timeout=5.0
+            operator,
+            robot=ROBOT,
+            command="pause",
+            source="root@robot-console",
+            timeout=5.0,
+            identity="operator-alice",
         )
         print(answer)
         assert answer["state"] == "paused" and answer["source"] == "operator-alice"
@@ -338,7 +346,28 @@ def test_a_run_over_mtls_takes_controls_only_from_operators_by_certificate(
         with pytest.raises(DeviceUnavailable, match="no executive answered"):
             send_control(viewer, robot=ROBOT, command="abort", source="operator-alice")
         assert not run.aborted and run.paused
-        # Nor can it put anything on the control key: a round trip that the rules allow
+        # Another operator is recorded under its own name, and cannot pass for alice: not
+        # on the plain control key, nor on alice's, nor by naming alice's session on its own.
+        answer = send_control(carol, robot=ROBOT, command="pause", identity="operator-carol")
+        assert answer["source"] == "operator-carol"
+        for key in (None, "operator-alice"):
+            with pytest.raises(DeviceUnavailable, match="no executive answered"):
+                send_control(carol, robot=ROBOT, command="abort", identity=key)
+        alice_session = operator.declare_querier(control_key(ROBOT, "operator-alice")).id
+        forged = list(
+            carol.get(
+                control_key(ROBOT, "operator-carol"),
+                payload=json.dumps({"command": "abort", "source": "operator-alice"}).encode(),
+                source_info=zenoh.SourceInfo(alice_session, 0),
+                timeout=3.0,
+            )
+        )
+        (refusal,) = [r.err.payload.to_bytes().decode() for r in forged if r.err is not None]
+        print("forged:", refusal)
+        assert "names 'operator-carol'" in refusal and "'operator-alice'" in refusal
+        assert not run.aborted and monitor.control is not None
+        assert [r["named"] for r in monitor.control.refused] == ["operator-carol"]
+        # Nor can the viewer put anything on the control key: a round trip that the rules allow
         # (the latest snapshot) comes back after its put would have arrived.
         heard: list[bytes] = []
         listener = monitoring.declare_subscriber(
@@ -351,7 +380,7 @@ def test_a_run_over_mtls_takes_controls_only_from_operators_by_certificate(
         # A stranger without a certificate of the CA gets no link to the monitoring port.
         ca = pki.issued.folder / "ca.pem"  # type: ignore[attr-defined]
         print("refused:", refused(lambda: stranger(monitor_endpoint, ca=ca)))
-        assert link_names(monitoring) == {"operator-alice", "viewer-bob"}
+        assert link_names(monitoring) == {"operator-alice", "operator-carol", "viewer-bob"}
 
         # The command line, with the operator's configuration: resume, then abort.
         flags = ["--robot", ROBOT, "--zenoh-config", pki.config("operator-alice")]
@@ -374,7 +403,7 @@ def test_a_run_over_mtls_takes_controls_only_from_operators_by_certificate(
             done.wait(10.0)
         monitor.close()
         devices.close()
-        for session in (viewer, operator, monitoring, devices_session):
+        for session in (carol, viewer, operator, monitoring, devices_session):
             session.close()
     if "error" in outcome:
         raise outcome["error"]  # type: ignore[misc]
@@ -388,6 +417,7 @@ def test_a_run_over_mtls_takes_controls_only_from_operators_by_certificate(
         (c["command"], c["source"], c["authenticated"], c["claimed_source"]) for c in commands
     ] == [
         ("pause", "operator-alice", True, "root@robot-console"),
+        ("pause", "operator-carol", True, default_source()),
         ("resume", "operator-alice", True, "someone-else"),
         ("abort", "operator-alice", True, "someone-else"),
     ]
