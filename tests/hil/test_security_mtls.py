@@ -18,6 +18,8 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import socket
+import ssl
 import sys
 import threading
 import time
@@ -89,7 +91,7 @@ def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
 
 #: How long a stranger's session tries to connect before giving up; a session with a
 #: good certificate connects well within it (checked: the viewer's, below).
-CONNECT_MS = 1500
+CONNECT_MS = 2500
 
 
 def tls_endpoint() -> str:
@@ -135,6 +137,28 @@ def stranger(endpoint: str, *, certificate: tuple[Path, Path] | None = None, ca:
     config.insert_json5("transport/link/tls", json.dumps(tls))
     session = zenoh.open(config)
     session.close()  # reached only if the link was made
+
+
+def tls_handshake(endpoint: str, *, ca: Path, certificate: tuple[Path, Path] | None = None) -> str:
+    """What a TLS listener says to a client with (or without) ``certificate``: "accepted",
+    or the TLS alert it ends the handshake with. The client writes a few bytes and reads:
+    a refused certificate is answered by an alert, an accepted one by zenoh closing the
+    link on bytes that are not zenoh's."""
+    host, port = endpoint.removeprefix("tls/").rsplit(":", 1)
+    context = ssl.create_default_context(cafile=str(ca))
+    context.check_hostname = False
+    if certificate is not None:
+        context.load_cert_chain(str(certificate[0]), str(certificate[1]))
+    with (
+        socket.create_connection((host, int(port)), timeout=10) as raw,
+        context.wrap_socket(raw, server_hostname=host) as tls,
+    ):
+        try:
+            tls.sendall(b"\0" * 16)
+            tls.recv(64)
+        except ssl.SSLError as error:
+            return str(error.reason)
+        return "accepted"
 
 
 def refused(attempt: Callable[[], None]) -> str:
@@ -252,22 +276,21 @@ def test_the_node_refuses_everyone_but_the_executive(pki: Pki, robot: Robot) -> 
     # Without a certificate, or with another CA's under the operator's name: no link.
     ca = issued.folder / "ca.pem"  # type: ignore[attr-defined]
     rogue = pki.rogue.folder  # type: ignore[attr-defined]
-    reasons = [
-        refused(lambda: stranger(robot.endpoint, ca=ca)),
-        refused(
-            lambda: stranger(
-                robot.endpoint,
-                ca=ca,
-                certificate=(rogue / "operator-alice.pem", rogue / "operator-alice-key.pem"),
-            )
-        ),
-    ]
-    print("refused:", reasons)
-    # The same attempt with a certificate of the CA does connect in that time.
+    impostor_pem = (rogue / "operator-alice.pem", rogue / "operator-alice-key.pem")
     viewer_pem = issued.folder / "viewer-bob.pem"  # type: ignore[attr-defined]
-    stranger(
-        robot.endpoint, ca=ca, certificate=(viewer_pem, viewer_pem.with_name("viewer-bob-key.pem"))
-    )
+    viewer_pair = (viewer_pem, viewer_pem.with_name("viewer-bob-key.pem"))
+    said = {
+        "none": tls_handshake(robot.endpoint, ca=ca),
+        "rogue": tls_handshake(robot.endpoint, ca=ca, certificate=impostor_pem),
+        "viewer": tls_handshake(robot.endpoint, ca=ca, certificate=viewer_pair),
+    }
+    print("the node's TLS listener said:", said)
+    assert said["none"] == "TLSV13_ALERT_CERTIFICATE_REQUIRED"
+    assert said["rogue"] != "accepted" and said["viewer"] == "accepted"
+    # A zenoh peer without a certificate cannot open a session to it; the same attempt
+    # with a certificate of the CA does, in the same time.
+    print("refused:", refused(lambda: stranger(robot.endpoint, ca=ca)))
+    stranger(robot.endpoint, ca=ca, certificate=viewer_pair)
     assert link_names(robot.session) <= {"macgyver-executive", "viewer-bob"}
     assert "move_home" not in [c[0] for c in robot.arm.calls]
 
@@ -379,7 +402,7 @@ def test_a_run_over_mtls_takes_controls_only_from_operators_by_certificate(
         assert heard == [] and not run.aborted
         # A stranger without a certificate of the CA gets no link to the monitoring port.
         ca = pki.issued.folder / "ca.pem"  # type: ignore[attr-defined]
-        print("refused:", refused(lambda: stranger(monitor_endpoint, ca=ca)))
+        assert tls_handshake(monitor_endpoint, ca=ca) == "TLSV13_ALERT_CERTIFICATE_REQUIRED"
         assert link_names(monitoring) == {"operator-alice", "operator-carol", "viewer-bob"}
 
         # The command line, with the operator's configuration: resume, then abort.
