@@ -334,10 +334,14 @@ def certificate_name(options: ZenohOptions) -> str | None:
         return None
     import ssl
 
+    # The standard library's own PEM decoder (CPython's, the one ssl's tests use).
+    decode = getattr(getattr(ssl, "_ssl", None), "_test_decode_cert", None)
+    if decode is None:
+        _log.warning("cannot read certificate names on this Python; %s is not used", path)
+        return None
     try:
-        # The standard library's own PEM decoder (the one ssl uses for its tests).
-        decoded = ssl._ssl._test_decode_cert(path)  # type: ignore[attr-defined]
-    except (AttributeError, OSError, ssl.SSLError) as error:
+        decoded = decode(path)
+    except (OSError, ssl.SSLError) as error:
         raise ConfigError(f"cannot read the client certificate {path}: {error}") from error
     for entry in decoded.get("subject", ()):
         for key, value in entry:

@@ -41,7 +41,7 @@ from drivers.scio.mock import MockScio
 from drivers.scio.zenoh import ZenohScio
 from drivers.zenoh_common.codec import DeviceKeys, Request, encode_request
 from drivers.zenoh_common.node import DeviceNode
-from drivers.zenoh_common.session import ZenohOptions, open_session
+from drivers.zenoh_common.session import ZenohOptions, certificate_name, open_session
 from executive.commands import control as control_command
 from executive.commands import monitor as monitor_command
 from executive.monitoring import attach_monitoring
@@ -445,3 +445,10 @@ def test_a_run_over_mtls_takes_controls_only_from_operators_by_certificate(
         ("abort", "operator-alice", True, "someone-else"),
     ]
     assert robot.arm.stops >= 1  # the abort stopped the arm over the mTLS link
+
+
+def test_a_console_knows_the_name_of_its_own_certificate(pki: Pki) -> None:
+    for name in ("operator-alice", "operator-carol", "viewer-bob"):
+        assert certificate_name(ZenohOptions(config_file=pki.config(name))) == name
+    assert certificate_name(ZenohOptions(config_file=pki.config("node"))) == "macgyver-node"
+    assert certificate_name(ZenohOptions()) is None  # plain TCP: no certificate to name
