@@ -263,3 +263,13 @@ def test_control_errors_name_the_control_command(capsys: pytest.CaptureFixture[s
     print(err)
     assert code == 3
     assert err.startswith("executive control: error: ")
+
+
+def test_a_tls_listener_without_its_certificate_is_a_usage_error() -> None:
+    tls = f"tls/127.0.0.1:{free_port()}"
+    with pytest.raises(ConfigError) as caught:
+        open_session(ZenohOptions(listen=(tls,)))
+    message = str(caught.value)
+    print(message)
+    assert tls in message and "--listen" in message and "transport/link/tls" in message
+    assert ".rs:" not in message and "cable" not in message
