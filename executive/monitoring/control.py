@@ -41,7 +41,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import zenoh
@@ -61,19 +61,24 @@ class Sender:
 
     ``identity``: the certificate common name of the sender's link, or "unauthenticated";
     ``claimed``: what the sender wrote in the payload (never trusted); ``session``: the
-    zenoh id the sender gave in the query's source info.
+    zenoh id the sender gave in the query's source info; ``named``: the name of the key
+    it asked on (``control/<name>``), which only access-control rules can vouch for when
+    no certificate link does (a session reached through a router).
     """
 
     identity: str = UNAUTHENTICATED
     authenticated: bool = False
     claimed: str | None = None
     session: str | None = None
+    named: str | None = None
 
     def label(self) -> str:
         """For messages and the abort reason: "operator-alice (certificate)"."""
         if self.authenticated:
             return f"{self.identity} (certificate)"
-        return UNAUTHENTICATED + (f" (claims {self.claimed!r})" if self.claimed else "")
+        said = [f"on the key of {self.named!r}"] if self.named else []
+        said += [f"claims {self.claimed!r}"] if self.claimed else []
+        return UNAUTHENTICATED + (f" ({', '.join(said)})" if said else "")
 
     def record(self) -> dict[str, Any]:
         """The fields of the "operator_command" event."""
@@ -82,6 +87,7 @@ class Sender:
             "authenticated": self.authenticated,
             "claimed_source": self.claimed,
             "session": self.session,
+            "named": self.named,
         }
 
 
@@ -191,7 +197,7 @@ class ControlServer:
             command = str(request.get("command", ""))
             claimed = request.get("source")
             sender = sender_of(self.session, query, None if claimed is None else str(claimed))
-            self._check_named(str(query.key_expr), sender, command)
+            sender = self._check_named(str(query.key_expr), sender, command)
             answer = self.handle(command, sender)
         except (ValueError, UnicodeDecodeError) as error:
             with contextlib.suppress(zenoh.ZError):
@@ -200,18 +206,20 @@ class ControlServer:
         with contextlib.suppress(zenoh.ZError):
             query.reply(query.key_expr, json.dumps(answer).encode())
 
-    def _check_named(self, key: str, sender: Sender, command: str) -> None:
-        """A control on ``control/<name>`` must come from the session whose certificate is
-        ``name``; ValueError (refused, and kept in :attr:`refused`) otherwise."""
+    def _check_named(self, key: str, sender: Sender, command: str) -> Sender:
+        """``sender`` with the name of the key it asked on; a control on ``control/<name>``
+        from a certificate link of another name is refused (ValueError, kept in
+        :attr:`refused`). Without a certificate link (plain TCP, a router between) the
+        name is recorded as the key's, unverified here."""
         if key == self.key:
-            return
+            return sender
         named = key.removeprefix(self.key + "/")
-        if sender.authenticated and sender.identity == named:
-            return
-        who = f"certificate {sender.identity!r}" if sender.authenticated else "no certificate"
-        self.refused.append({"command": command, "named": named, **sender.record()})
+        if not sender.authenticated or sender.identity == named:
+            return replace(sender, named=named)
+        self.refused.append({"command": command, **replace(sender, named=named).record()})
         raise ValueError(
-            f"the control names {named!r} but the session it came from has {who}; refused"
+            f"the control names {named!r} but the session it came from has certificate "
+            f"{sender.identity!r}; refused"
         )
 
     def close(self) -> None:

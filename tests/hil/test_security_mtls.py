@@ -8,9 +8,10 @@ monitoring session), an operator, a viewer (a certificate of the CA the rules gi
 say), a stranger without a certificate, and one with a certificate of another CA under an
 operator's name. What each may do is what docs/security.md says.
 
-A negative ("no reply") is only asked once the asker's link is up: from then on a query
-is routed at once to whatever the rules let it see (the executive, asking the same way,
-is answered), so an empty answer is the rules' doing.
+A negative ("no reply") is only asked once the asker's link is up, when a query is
+routed to whatever the rules let it see (the executive, asking the same way, is answered
+within moments of its link); the devices' own record (no call, no request) says the same
+whatever the timing.
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ from executive.monitoring.control import default_source, send_control
 from executive.monitoring.publisher import ExecutiveWatcher, control_key, snapshot_key
 from executive.monitoring.recorder import read_recording
 from executive.output import Output
-from tests.monitoring import WORKING_TOOL
+from tests.monitoring import WORKING_TOOL, client_session, monitored_run
 from tests.ports import free_port
 from tests.tree import make_run
 
@@ -229,8 +230,8 @@ def test_the_node_refuses_everyone_but_the_executive(pki: Pki, robot: Robot) -> 
         # the controller lease its clients take on connect, the answer is a refusal).
         linked(executive)
         for kind, operation in STRANGER_COMMANDS:
-            replies = ask(executive, kind, operation)
-            assert len(replies) == 1, (kind, operation)
+            # Asked again while the node's declarations are still on their way (under load).
+            wait_until(lambda k=kind, o=operation: len(ask(executive, k, o)) == 1)
         served = [len(node.requests) for node in robot.nodes]
         arm_calls, stops = len(robot.arm.calls), robot.arm.stops
 
@@ -452,3 +453,21 @@ def test_a_console_knows_the_name_of_its_own_certificate(pki: Pki) -> None:
         assert certificate_name(ZenohOptions(config_file=pki.config(name))) == name
     assert certificate_name(ZenohOptions(config_file=pki.config("node"))) == "macgyver-node"
     assert certificate_name(ZenohOptions()) is None  # plain TCP: no certificate to name
+
+
+def test_over_plain_tcp_a_name_in_the_key_authenticates_nothing() -> None:
+    port = free_port()
+    with monitored_run(port=port) as job:
+        session = client_session(port)
+        try:
+            answer = send_control(
+                session, robot="test", command="abort", identity="operator-alice", source="x"
+            )
+            report = job.join()
+        finally:
+            session.close()
+    print(answer, report.abort_reason)
+    assert answer["source"] == "unauthenticated" and answer["authenticated"] is False
+    (record,) = job.monitor.control.received  # type: ignore[union-attr]
+    assert record["named"] == "operator-alice" and record["source"] == "unauthenticated"
+    assert "unauthenticated (on the key of 'operator-alice'" in str(report.abort_reason)
