@@ -12,10 +12,12 @@ writes into OUT_DIR:
   each ``--host``, default 127.0.0.1 and localhost, which clients check);
 - ``macgyver-executive.pem`` / ``-key.pem``: the executive's (client of the node, server
   of the monitors, so it names the hosts too);
+- ``macgyver-router.pem`` / ``-key.pem``: a zenoh router's, for ``router.json5``;
 - ``operator-NAME.pem`` / ``viewer-NAME.pem`` and their keys, one per ``--operator`` /
   ``--viewer`` (default: operator alice, viewer bob): the common name is the identity the
   executive records for a control;
-- ``node.json5``, ``executive.json5``, ``executive-monitoring.json5`` and one
+- ``node.json5``, ``executive.json5``, ``executive-monitoring.json5``, ``router.json5``
+  and one
   ``<common name>.json5`` per person, rendered from the templates beside this script
   (``${CERTS}``, ``${NAME}``, ``${OPERATORS}``, ``${VIEWERS}`` replaced, and one
   access-control rule per operator for its own control key in place of ``${STEER_...}``).
@@ -43,8 +45,9 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 TEMPLATES = Path(__file__).resolve().parent
 NODE = "macgyver-node"
 EXECUTIVE = "macgyver-executive"
+ROUTER = "macgyver-router"
 # Templates rendered once each; console.json5 is rendered once per person.
-SHARED_TEMPLATES = ("node.json5", "executive.json5", "executive-monitoring.json5")
+SHARED_TEMPLATES = ("node.json5", "executive.json5", "executive-monitoring.json5", "router.json5")
 
 
 @dataclass(frozen=True)
@@ -219,7 +222,7 @@ def generate(
     viewer_names = tuple(f"viewer-{name}" for name in viewers)
     if not operator_names or not viewer_names:
         raise ValueError("give at least one operator and one viewer")
-    for common_name in (NODE, EXECUTIVE):
+    for common_name in (NODE, EXECUTIVE, ROUTER):
         _issue(folder, common_name, ca, hosts=hosts, days=days)
     for common_name in (*operator_names, *viewer_names):
         _issue(folder, common_name, ca, hosts=(), days=days)

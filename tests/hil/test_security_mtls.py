@@ -46,13 +46,18 @@ from drivers.zenoh_common.session import ZenohOptions, certificate_name, open_se
 from executive.commands import control as control_command
 from executive.commands import monitor as monitor_command
 from executive.monitoring import attach_monitoring
-from executive.monitoring.control import default_source, send_control
-from executive.monitoring.publisher import ExecutiveWatcher, control_key, snapshot_key
+from executive.monitoring.control import ControlServer, default_source, send_control
+from executive.monitoring.publisher import (
+    ExecutiveWatcher,
+    SnapshotPublisher,
+    control_key,
+    snapshot_key,
+)
 from executive.monitoring.recorder import read_recording
 from executive.output import Output
 from tests.monitoring import WORKING_TOOL, client_session, monitored_run
 from tests.ports import free_port
-from tests.tree import make_run
+from tests.tree import make_run, mock_devices
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -471,3 +476,102 @@ def test_over_plain_tcp_a_name_in_the_key_authenticates_nothing() -> None:
     (record,) = job.monitor.control.received  # type: ignore[union-attr]
     assert record["named"] == "operator-alice" and record["source"] == "unauthenticated"
     assert "unauthenticated (on the key of 'operator-alice'" in str(report.abort_reason)
+
+
+def via_router(pki: Pki, name: str, router: str) -> zenoh.Session:
+    """A client session of the rendered configuration ``name`` through the router: client
+    mode, no listener, its own certificate, and no rules of its own (its one link is the
+    router's, whose rules decide)."""
+    config = zenoh.Config.from_file(pki.config(name))
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps([router]))
+    config.insert_json5("listen/endpoints", "[]")
+    config.insert_json5("access_control/enabled", "false")
+    if json.loads(config.get_json("transport/link/tls/connect_certificate")) is None:
+        certs = pki.issued.folder  # type: ignore[attr-defined]
+        config.insert_json5(
+            "transport/link/tls/connect_certificate",
+            json.dumps(str(certs / "macgyver-executive.pem")),
+        )
+        config.insert_json5(
+            "transport/link/tls/connect_private_key",
+            json.dumps(str(certs / "macgyver-executive-key.pem")),
+        )
+    return zenoh.open(config)
+
+
+def test_through_a_router_its_rules_decide_and_the_record_says_unauthenticated(
+    pki: Pki,
+) -> None:
+    """The router deployment of docs/security.md, every session a client of a router
+    (router.json5): the router's rules keep the viewer off the node and every control
+    off any key but the sender's own; the executive, seeing only the router's link,
+    records the operator's control as unauthenticated, named by its key."""
+    endpoint = tls_endpoint()
+    router = open_session(ZenohOptions(config_file=pki.config("router"), listen=(endpoint,)))
+    sessions = {
+        name: via_router(pki, name, endpoint)
+        for name in (
+            "node",
+            "executive",
+            "executive-monitoring",
+            "operator-alice",
+            "operator-carol",
+            "viewer-bob",
+        )
+    }
+    arm = MockArm()
+    node = DeviceNode(sessions["node"], arm, robot=ROBOT).start()
+    client = ZenohArm(sessions["executive"], robot=ROBOT)
+    run = make_run(devices=mock_devices())
+    monitoring = sessions["executive-monitoring"]
+    publisher = SnapshotPublisher(monitoring, robot=ROBOT)
+    controls = ControlServer(monitoring, robot=ROBOT, run=run, run_id="via-router")
+    try:
+        client.connect()
+        job = client.move_home()
+        assert job.wait(5.0)
+        job.result()
+        viewer = linked(sessions["viewer-bob"])
+        assert ask(viewer, "arm", "move_home") == []
+        assert [c[0] for c in arm.calls] == ["move_home"]
+
+        answer = send_control(
+            sessions["operator-alice"],
+            robot=ROBOT,
+            command="pause",
+            source="root@robot-console",
+            identity="operator-alice",
+        )
+        print(answer, controls.received)
+        assert run.paused and answer["source"] == "unauthenticated"
+        (record,) = controls.received
+        assert record["named"] == "operator-alice" and record["authenticated"] is False
+        # Carol is heard on her own key, and on no other.
+        carol = sessions["operator-carol"]
+        send_control(carol, robot=ROBOT, command="pause", identity="operator-carol")
+        assert controls.received[-1]["named"] == "operator-carol"
+        for who, key in (
+            ("operator-carol", "operator-alice"),
+            ("operator-carol", None),
+            ("viewer-bob", "viewer-bob"),
+            ("viewer-bob", None),
+        ):
+            with pytest.raises(DeviceUnavailable):
+                send_control(sessions[who], robot=ROBOT, command="abort", identity=key, timeout=1.0)
+        assert not run.aborted and len(controls.received) == 2
+        assert link_names(router) == {
+            "macgyver-node",
+            "macgyver-executive",
+            "operator-alice",
+            "operator-carol",
+            "viewer-bob",
+        }
+    finally:
+        controls.close()
+        publisher.close()
+        client.close()
+        node.close()
+        for session in sessions.values():
+            session.close()
+        router.close()
