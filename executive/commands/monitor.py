@@ -97,7 +97,14 @@ def run(args: argparse.Namespace, out: Output) -> int:
                 out.print(render(snapshot, watcher.feed.read()[2]))
             return 0
         if args.web:
-            serve_web(MonitorServer(watcher.feed, port=args.port), out)
+            try:
+                server = MonitorServer(watcher.feed, port=args.port)
+            except OSError as error:  # the port is taken (or not ours to bind)
+                raise ConfigError(
+                    f"cannot serve the web page on 127.0.0.1:{args.port}: "
+                    f"{error.strerror or error}; give --port another port"
+                ) from error
+            serve_web(server, out)
             return 0
         with contextlib.suppress(KeyboardInterrupt):
             show_live(watcher.feed, console=Console())

@@ -56,3 +56,16 @@ def test_serve_sim_with_its_port_in_use_is_a_usage_error(
     (line,) = err.strip().splitlines()
     assert line.startswith("executive serve-sim: error: ")
     assert f"127.0.0.1:{taken_port}" in line and "--listen" in line and "cable" not in line
+
+
+def test_monitor_web_with_its_port_in_use_is_a_usage_error(
+    taken_port: int, capsys: pytest.CaptureFixture[str]
+) -> None:
+    nobody = endpoint(free_port())
+    code = main(["monitor", "--web", "--port", str(taken_port), "--connect", nobody])
+    err = capsys.readouterr().err
+    print(err)
+    assert code == 2
+    (line,) = err.strip().splitlines()
+    assert line.startswith("executive monitor: error: ")
+    assert f"127.0.0.1:{taken_port}" in line and "--port" in line and "in use" in line
