@@ -8,6 +8,8 @@ objects (no ready-made substitute among them, so the tool must be built), the re
 ranker, the whole tree. Per action it prints the success rate, the mean attempts of
 the successful runs and the wall time per run (world building included).
 Targets (issue 5): success >= 90 %, mean attempts to success <= 3, a run <= 60 s.
+The figures are labelled with what they held out: ``--held-out`` gives the headline;
+without it the shape model has seen the scenes' objects and the output says so.
 
 ``--held-out DIR`` ranks every scene with a sim-domain shape model trained, just before
 the run, on the training trials in DIR (``executive train sim-shape --trials DIR``)
@@ -195,12 +197,31 @@ def main() -> None:
                     print(f"    {line}", flush=True)
         summaries.append(summarise(action, results))
     print()
+    print(held_out_label(args))
     print(
         f"targets: success >= {100 * TARGET_SUCCESS:.0f} %, mean attempts <= {TARGET_ATTEMPTS:.0f}, "
         f"a run <= {TARGET_SECONDS:.0f} s"
     )
     for line in summaries:
         print(line)
+
+
+def held_out_label(args: argparse.Namespace) -> str:
+    """What the figures held out: the headline is --held-out; anything else is labelled."""
+    spectra = (
+        "spectra: real scans of objects the sim material model never trained on "
+        "(scorers/data/simulator_scans.toml; paper's single object in-sample)"
+    )
+    if args.held_out:
+        return (
+            "HELD OUT: per scene, a sim shape model trained without any trial of its "
+            f"objects; {spectra}"
+        )
+    model = args.shape_model or "the shipped sim shape model"
+    return (
+        f"IN-SAMPLE shape: {model} has seen trials of these objects (in other scenes); "
+        f"give --held-out TRIALS_DIR for the held-out figures; {spectra}"
+    )
 
 
 if __name__ == "__main__":

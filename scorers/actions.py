@@ -74,3 +74,32 @@ def table_digest(table: dict[str, frozenset[str]]) -> str:
     """A stable sha256 of a table's content, recorded in model cards to detect edits."""
     text = ";".join(f"{action}={','.join(sorted(table[action]))}" for action in sorted(table))
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+SIMULATOR_SCANS_PATH = Path(__file__).resolve().parent / "data" / "simulator_scans.toml"
+
+
+def load_simulator_scans(
+    path: str | os.PathLike[str] | None = None,
+) -> tuple[dict[str, tuple[str, ...]], frozenset[str]]:
+    """The real objects the simulated SCiO scans, per material, and those of them the
+    simulator's material model also trains on (``in_sample``)."""
+    path = Path(path) if path is not None else SIMULATOR_SCANS_PATH
+    try:
+        document = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    objects = document.get("objects")
+    if not isinstance(objects, dict) or set(objects) != set(MATERIALS):
+        raise InputError(f"{path}: [objects] must list every one of {', '.join(MATERIALS)}")
+    table = {}
+    for material, names in objects.items():
+        if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+            raise InputError(f"{path}: objects.{material} must be a non-empty list of ids")
+        table[material] = tuple(names)
+    in_sample = document.get("in_sample", [])
+    if not isinstance(in_sample, list) or not all(isinstance(n, str) for n in in_sample):
+        raise InputError(f"{path}: in_sample must be a list of object ids")
+    return table, frozenset(in_sample)

@@ -61,7 +61,10 @@ CLOSEST_TOLERANCE = 0.005
 ANYWHERE = "anywhere"
 # The widest a grasping tool's jaws may open (m): larger is a unit mistake (100 = mm?).
 MAX_GRASP_OPENING = 0.5
-_CAPABILITY_KEYS = ("pierces", "grasps", "magnets", "grasp_opening")
+_CAPABILITY_KEYS = ("pierces", "grasps", "magnets", "grasp_opening", "material")
+#: What a known ``material`` may say: one of the five, or "other" (ceramic, glass, ...:
+#: suits no action, cannot be pierced).
+KNOWN_MATERIALS = ("metal", "wood", "plastic", "paper", "foam", "other")
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,7 @@ class Capabilities:
     grasps: bool = False
     magnets: str | np.ndarray | None = None
     grasp_opening: float | None = None  # m, how far a grasping tool's jaws open
+    material: str | None = None  # known to the user: used instead of the predicted one
 
     @property
     def has_magnets(self) -> bool:
@@ -157,8 +161,23 @@ def _parse_entry(entry: Any, where: str) -> Capabilities:
             raise InputError(f"{where}: 'grasp_opening' is for objects that grasp (grasps: true)")
         opening = float(opening)
     return Capabilities(
-        **flags, magnets=_parse_magnets(entry.get("magnets"), where), grasp_opening=opening
+        **flags,
+        magnets=_parse_magnets(entry.get("magnets"), where),
+        grasp_opening=opening,
+        material=parse_known_material(entry.get("material"), where),
     )
+
+
+def parse_known_material(value: Any, where: str) -> str | None:
+    """A known material (lower case), None when not given; InputError otherwise."""
+    if value is None:
+        return None
+    name = value.strip().lower() if isinstance(value, str) else value
+    if name not in KNOWN_MATERIALS:
+        raise InputError(
+            f"{where}: 'material' must be one of {', '.join(KNOWN_MATERIALS)}, got {value!r}"
+        )
+    return name
 
 
 def _parse_magnets(value: Any, where: str) -> str | np.ndarray | None:
@@ -276,7 +295,7 @@ def joint_options(near: AlignedPart, far: AlignedPart, target: np.ndarray) -> li
     if handle.capabilities.pierces and part.pierceable:
         points = (near.own(target), far.own(target))
         options.append(_JointOption(AttachmentType.PIERCE, ALPHA[AttachmentType.PIERCE], points))
-    within = part.grasps_within(handle.capabilities.grasp_opening)
+    within = part.grasps_within(grasp_opening(handle.name, handle.capabilities))
     if handle.capabilities.grasps and len(within):
         grasps = near.pose.to_tool(within)
         held = grasps[np.argmin(np.linalg.norm(grasps - target, axis=1))]
@@ -290,6 +309,46 @@ def joint_options(near: AlignedPart, far: AlignedPart, target: np.ndarray) -> li
         points = (near.own(on_part), far.own(on_handle))
         options.append(_JointOption(AttachmentType.MAGNETIC, raw, points))
     return options
+
+
+#: How wide a grasping tool's jaws open when its capabilities do not say (m), by the
+#: kind its name gives: slip-joint pliers about 45 mm at the jaws in their wide slip
+#: position, kitchen tongs about 150 mm (wider than any grasp site the search reports:
+#: GPG's hand opens 100 mm).  Assumed values, not measured: give ``grasp_opening``.
+DEFAULT_GRASP_OPENING = {"pliers": 0.045, "tongs": 0.15}
+
+
+def grasp_kind(name: str) -> str | None:
+    """ "pliers" or "tongs" when the object's name says so, else None."""
+    lowered = name.lower()
+    if "plier" in lowered:
+        return "pliers"
+    if "tong" in lowered:
+        return "tongs"
+    return None
+
+
+def grasp_opening(name: str, capabilities: Capabilities) -> float | None:
+    """The jaws' opening: the capabilities' own, else its kind's default (None: unknown,
+    any grasp counts)."""
+    if capabilities.grasp_opening is not None:
+        return capabilities.grasp_opening
+    kind = grasp_kind(name)
+    return None if kind is None else DEFAULT_GRASP_OPENING[kind]
+
+
+def assumed_openings(named: Mapping[str, Capabilities]) -> dict[str, str]:
+    """For each grasping object with no ``grasp_opening``: what the ranking assumes."""
+    notes = {}
+    for name, capabilities in named.items():
+        if capabilities.grasps and capabilities.grasp_opening is None:
+            kind = grasp_kind(name)
+            notes[name] = (
+                f"{kind} default, {DEFAULT_GRASP_OPENING[kind] * 1000:.0f} mm"
+                if kind is not None
+                else "unknown kind: any width"
+            )
+    return notes
 
 
 def magnetic_pair(one: Capabilities, other: Capabilities) -> bool:

@@ -1,13 +1,23 @@
-"""Material scoring from SCiO spectra: phi_mat per action and a 5-class classifier.
+"""Material scoring from SCiO spectra: class probabilities, phi_mat and pierceability.
 
-phi_mat (Nair et al. 2020): one dual network per action, trained on pairs of scans
-labelled 1 when both materials suit the action (``scorers/data/action_materials.toml``).
-The action's embedding D is the mean of f(x) over its positive training scans and
+A small ensemble of classifiers gives each scan a distribution over the five
+materials and "other" (what suits no action and cannot be pierced: ceramic, skin).
+Where a scan lies far from all training scans (``scorers.familiarity``), its
+distribution is pulled toward the prior (uniform over the five materials), so an
+unfamiliar spectrum never gets a confident class.
 
-    phi_mat(c) = sigma(w^T |D - f(c)| + beta).
+phi_mat is the *expected* suitability: the probability, under that distribution, that
+the material suits the action (``scorers/data/action_materials.toml``), and the
+pierceability is the probability of a pierceable material (foam, paper).  One
+confident wrong read then lowers a candidate instead of zeroing it.  Measured with
+objects and whole collections held out (``bench/material_loo.py``), this separates
+suitable from unsuitable objects better than the paper's dual networks, which stay in
+the model (``phi_mode="dual"``, or ``"mean"`` of both):
 
-Actions whose suitable materials are the same set (e.g. scoop, flip and rake) get the
-same training labels, so they share one network (trained once, stored once).
+    phi_mat_dual(c) = sigma(w^T |D - f(c)| + beta)   (Nair et al. 2020)
+
+with D the action's embedding, the mean of f(x) over its positive training scans.
+Actions whose suitable materials are the same set share one dual network.
 
 An object scanned several times is scored from all its scans: the mean of the
 per-scan probabilities (``score_objects`` / ``phi_mat_objects``).
@@ -17,6 +27,7 @@ Usage::
     model = MaterialModel.load()               # shipped weights; lazy and cached
     model.phi_mat(spectra, "hit")              # (n,) in (0, 1)
     model.classify(spectra)                    # (n, 5), MATERIALS order
+    model.pierceability(spectra)               # (n,) P(foam or paper)
     model.score_objects({"cup": scans_k_by_331})  # {name: MaterialScores}
 """
 
@@ -35,15 +46,25 @@ from scorers.actions import (
     ACTION_MATERIALS_PATH,
     ACTIONS,
     MATERIALS,
+    PIERCEABLE_MATERIALS,
     check_action,
     load_action_materials,
     table_digest,
 )
 from scorers.errors import ConfigError, InputError
+from scorers.familiarity import Familiarity
 from scorers.nets import DualNetwork, MLPClassifier, predict_proba
 from scorers.spectra import SpectrumPreprocessor, validate_spectra
 
 MODEL_NAME = "material"
+#: The model the simulator ranks with: trained without the objects its SCiO scans.
+SIM_MODEL_NAME = "material_sim"
+#: The classifier's classes: the five materials and "other" (ceramic, skin, ...).
+OTHER = "other"
+CLASSES: tuple[str, ...] = (*MATERIALS, OTHER)
+PHI_MODES = ("expected", "dual", "mean")
+#: An object whose scans are this unfamiliar on average is reported as such.
+UNFAMILIAR = 0.5
 
 
 def label_set_key(materials: frozenset[str]) -> str:
@@ -59,19 +80,31 @@ class MaterialScores:
     probabilities: dict[str, float]
     phi_mat: dict[str, float]
     scans: int
+    pierceable: float = 0.0
+    prior_weight: float = 0.0  # 0: like the training scans; 1: scored by the prior alone
+    other: float = 0.0  # P(none of the five materials)
+
+    @property
+    def unfamiliar(self) -> bool:
+        """The scans lie far from every training scan (scored mostly by the prior)."""
+        return self.prior_weight >= UNFAMILIAR
 
     def to_json(self) -> dict:
         """The ``executive material --json`` entry of the object."""
         return {
             "material": self.material,
             "probabilities": self.probabilities,
+            "other": self.other,
             "phi_mat": self.phi_mat,
+            "pierceable": self.pierceable,
+            "prior_weight": self.prior_weight,
+            "unfamiliar": self.unfamiliar,
             "scans": self.scans,
         }
 
 
 class MaterialModel:
-    """The per-action dual networks with their embeddings D, and the material classifier."""
+    """The classifier ensemble with its familiarity, and the per-action dual networks."""
 
     def __init__(
         self,
@@ -79,40 +112,49 @@ class MaterialModel:
         networks: Mapping[str, DualNetwork],
         anchors: Mapping[str, torch.Tensor],
         action_networks: Mapping[str, str],
-        classifier: MLPClassifier,
+        classifiers: Sequence[MLPClassifier],
         action_materials: Mapping[str, frozenset[str]],
         card: dict | None = None,
+        *,
+        classes: Sequence[str] = CLASSES,
+        familiarity: Familiarity | None = None,
+        phi_mode: str = "expected",
     ) -> None:
         missing = [action for action in ACTIONS if action not in action_networks]
         if missing:
             raise ValueError(f"no material network for action(s) {', '.join(missing)}")
+        if phi_mode not in PHI_MODES:
+            raise ValueError(f"phi_mode {phi_mode!r} is not one of {', '.join(PHI_MODES)}")
         self.preprocessor = preprocessor
         self.networks = dict(networks)
         self.anchors = {key: anchor.float() for key, anchor in anchors.items()}
         self.action_networks = dict(action_networks)
-        self.classifier = classifier
+        self.classifiers = list(classifiers)
+        self.classes = tuple(classes)
+        self.familiarity = familiarity
+        self.phi_mode = phi_mode
         self.action_materials = dict(action_materials)
         self.card = card or {}
-        for network in self.networks.values():
+        for network in [*self.networks.values(), *self.classifiers]:
             network.eval()
-        classifier.eval()
 
     # ----------------------------------------------------------------- loading
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str] | None = None) -> MaterialModel:
+    def load(
+        cls, path: str | os.PathLike[str] | None = None, *, name: str = MODEL_NAME
+    ) -> MaterialModel:
         """Load a trained model (default: the shipped one); cached per file version.
 
         ``path`` is a folder holding ``material.pt``/``material.json`` or the ``.pt``
         file.  With the default table, a table edited since training is an error:
         the networks would silently score the old table.
         """
-        payload, card = modelio.load_model(MODEL_NAME, path)
+        payload, card = modelio.load_model(name, path)
         key = (id(payload), path is None)
         cached = _LOADED.get(key)
         if cached is None:
-            cached = cls.from_payload(payload, card, str(modelio.model_paths(MODEL_NAME, path)[0]))
-            _LOADED.clear()  # one model version alive at a time is enough
+            cached = cls.from_payload(payload, card, str(modelio.model_paths(name, path)[0]))
             _LOADED[key] = cached
         if path is None:
             cached.check_table(load_action_materials(ACTION_MATERIALS_PATH))
@@ -122,7 +164,8 @@ class MaterialModel:
     def from_payload(
         cls, payload: dict, card: dict | None = None, source: str = "material model"
     ) -> MaterialModel:
-        """Rebuild the model from the dict ``to_payload`` wrote."""
+        """Rebuild the model from the dict ``to_payload`` wrote (or an older layout
+        with one five-class classifier and no familiarity)."""
         try:
             networks = {}
             for key, entry in payload["networks"].items():
@@ -130,14 +173,25 @@ class MaterialModel:
                 network.load_state_dict(entry["state"])
                 networks[key] = network
             anchors = {key: entry["anchor"] for key, entry in payload["networks"].items()}
-            classifier = MLPClassifier(**payload["classifier"]["config"])
-            classifier.load_state_dict(payload["classifier"]["state"])
+            entries = payload.get("classifiers") or [payload["classifier"]]
+            classifiers = []
+            for entry in entries:
+                classifier = MLPClassifier(**entry["config"])
+                classifier.load_state_dict(entry["state"])
+                classifiers.append(classifier)
             preprocessor = SpectrumPreprocessor.from_dict(payload["preprocessor"])
             table = {a: frozenset(m) for a, m in payload["action_materials"].items()}
             action_networks = dict(payload["action_networks"])
+            classes = tuple(payload.get("classes", MATERIALS))
+            familiarity = payload.get("familiarity")
+            familiarity = None if familiarity is None else Familiarity.from_dict(familiarity)
+            phi_mode = payload.get("phi_mode", "dual")
         except (KeyError, TypeError, RuntimeError) as exc:
             raise InputError(f"{source}: weights have an unexpected layout ({exc})") from None
-        return cls(preprocessor, networks, anchors, action_networks, classifier, table, card)
+        return cls(
+            preprocessor, networks, anchors, action_networks, classifiers, table, card,
+            classes=classes, familiarity=familiarity, phi_mode=phi_mode,
+        )  # fmt: skip
 
     def to_payload(self) -> dict:
         """Everything needed to rebuild the model, as a plain dict for ``modelio``."""
@@ -152,10 +206,13 @@ class MaterialModel:
                 for key, network in self.networks.items()
             },
             "action_networks": dict(self.action_networks),
-            "classifier": {
-                "config": self.classifier.config(),
-                "state": self.classifier.state_dict(),
-            },
+            "classifiers": [
+                {"config": classifier.config(), "state": classifier.state_dict()}
+                for classifier in self.classifiers
+            ],
+            "classes": list(self.classes),
+            "familiarity": None if self.familiarity is None else self.familiarity.to_dict(),
+            "phi_mode": self.phi_mode,
             "action_materials": {a: sorted(m) for a, m in self.action_materials.items()},
             "materials": list(MATERIALS),
         }
@@ -175,22 +232,74 @@ class MaterialModel:
         values = validate_spectra(spectra, what=what)
         return torch.as_tensor(self.preprocessor.transform(values))
 
+    def prior_weight(self, spectra: np.ndarray, *, what: str = "spectra") -> np.ndarray:
+        """(n,) in [0, 1]: how much each scan is scored by the prior (0 if no familiarity)."""
+        x = self._inputs(spectra, what).numpy()
+        if self.familiarity is None:
+            return np.zeros(len(x))
+        return self.familiarity.prior_weight(x)
+
+    def class_probabilities(self, spectra: np.ndarray, *, what: str = "spectra") -> np.ndarray:
+        """(n, len(classes)): the ensemble's mean distribution, pulled toward the prior
+        (uniform over the five materials) as far as the scan is unfamiliar."""
+        x = self._inputs(spectra, what).numpy()
+        probs = np.mean([predict_proba(c, x) for c in self.classifiers], axis=0)
+        if self.familiarity is None:
+            return probs
+        weight = self.familiarity.prior_weight(x)[:, None]
+        prior = np.array([1.0 / len(MATERIALS) if c in MATERIALS else 0.0 for c in self.classes])
+        return (1.0 - weight) * probs + weight * prior[None, :]
+
+    def classify(self, spectra: np.ndarray, *, what: str = "spectra") -> np.ndarray:
+        """Material class probabilities (n, 5) in ``MATERIALS`` order (renormalised
+        without "other")."""
+        probs = self.class_probabilities(spectra, what=what)
+        five = probs[:, [self.classes.index(m) for m in MATERIALS]]
+        return five / np.maximum(five.sum(axis=1, keepdims=True), 1e-12)
+
+    def _class_vector(self, materials: frozenset[str]) -> np.ndarray:
+        return np.array([1.0 if c in materials else 0.0 for c in self.classes])
+
+    def phi_mat_expected(
+        self, spectra: np.ndarray, action: str, *, what: str = "spectra"
+    ) -> np.ndarray:
+        """P(the material suits ``action``) under the class distribution: (n,)."""
+        suits = self._class_vector(self.action_materials[check_action(action)])
+        return self.class_probabilities(spectra, what=what) @ suits
+
     @torch.no_grad()
-    def phi_mat(self, spectra: np.ndarray, action: str, *, what: str = "spectra") -> np.ndarray:
-        """phi_mat of each scan (n, 331) for ``action``: (n,) in (0, 1)."""
+    def phi_mat_dual(
+        self, spectra: np.ndarray, action: str, *, what: str = "spectra"
+    ) -> np.ndarray:
+        """The paper's phi_mat from the action's dual network and embedding D: (n,)."""
         key = self.action_networks[check_action(action)]
+        if key not in self.networks:
+            raise ConfigError(
+                "this material model has no dual networks (trained for the expected phi_mat)"
+            )
         x = self._inputs(spectra, what)
         return self.networks[key].anchor_probability(self.anchors[key], x).double().numpy()
 
-    @torch.no_grad()
+    def phi_mat(self, spectra: np.ndarray, action: str, *, what: str = "spectra") -> np.ndarray:
+        """phi_mat of each scan (n, 331) for ``action``: (n,) in (0, 1), by ``phi_mode``."""
+        if self.phi_mode == "dual":
+            return self.phi_mat_dual(spectra, action, what=what)
+        expected = self.phi_mat_expected(spectra, action, what=what)
+        if self.phi_mode == "mean":
+            return 0.5 * (expected + self.phi_mat_dual(spectra, action, what=what))
+        return expected
+
     def phi_mat_all(self, spectra: np.ndarray, *, what: str = "spectra") -> dict[str, np.ndarray]:
-        """phi_mat of each scan for every action (each shared network runs once)."""
-        x = self._inputs(spectra, what)
-        by_key = {
-            key: network.anchor_probability(self.anchors[key], x).double().numpy()
-            for key, network in self.networks.items()
-        }
-        return {action: by_key[self.action_networks[action]] for action in ACTIONS}
+        """phi_mat of each scan for every action."""
+        return {action: self.phi_mat(spectra, action, what=what) for action in ACTIONS}
+
+    def pierceability(self, spectra: np.ndarray, *, what: str = "spectra") -> np.ndarray:
+        """P(a pierceable material: foam or paper) of each scan: (n,)."""
+        pierceable = self._class_vector(PIERCEABLE_MATERIALS)
+        return self.class_probabilities(spectra, what=what) @ pierceable
+
+    # The PierceScorer protocol of ``scorers.ranking``.
+    probability = pierceability
 
     @torch.no_grad()
     def embed(self, spectra: np.ndarray, action: str, *, what: str = "spectra") -> np.ndarray:
@@ -202,10 +311,6 @@ class MaterialModel:
         """The action's embedding D (128,)."""
         return self.anchors[self.action_networks[check_action(action)]].double().numpy()
 
-    def classify(self, spectra: np.ndarray, *, what: str = "spectra") -> np.ndarray:
-        """Material class probabilities (n, 5) in ``MATERIALS`` order."""
-        return predict_proba(self.classifier, self._inputs(spectra, what).numpy())
-
     # ------------------------------------------------------- objects (k scans)
 
     def phi_mat_objects(self, scans: Sequence[np.ndarray], action: str) -> np.ndarray:
@@ -214,11 +319,16 @@ class MaterialModel:
         return _group_mean(self.phi_mat(stacked, action), groups, len(scans))
 
     def score_objects(self, scans: Mapping[str, np.ndarray]) -> dict[str, MaterialScores]:
-        """Material, class probabilities and phi_mat of every named object, in one pass."""
+        """Material, class probabilities, phi_mat and pierceability of every named object."""
         names = list(scans)
         stacked, groups = _stack_objects([scans[name] for name in names], names)
-        probabilities = _group_mean(self.classify(stacked), groups, len(names))
-        phi = {a: _group_mean(v, groups, len(names)) for a, v in self.phi_mat_all(stacked).items()}
+        count = len(names)
+        probabilities = _group_mean(self.classify(stacked), groups, count)
+        full = _group_mean(self.class_probabilities(stacked), groups, count)
+        phi = {a: _group_mean(v, groups, count) for a, v in self.phi_mat_all(stacked).items()}
+        pierce = _group_mean(self.pierceability(stacked), groups, count)
+        prior = _group_mean(self.prior_weight(stacked), groups, count)
+        other = full[:, self.classes.index(OTHER)] if OTHER in self.classes else np.zeros(count)
         result = {}
         for index, name in enumerate(names):
             probs = {m: float(probabilities[index, j]) for j, m in enumerate(MATERIALS)}
@@ -227,6 +337,9 @@ class MaterialModel:
                 probabilities=probs,
                 phi_mat={action: float(phi[action][index]) for action in ACTIONS},
                 scans=int((groups == index).sum()),
+                pierceable=float(pierce[index]),
+                prior_weight=float(prior[index]),
+                other=float(other[index]),
             )
         return result
 

@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from scorers.actions import check_action
+from scorers.actions import PIERCEABLE_MATERIALS, check_action, load_action_materials
 from scorers.alignment import CanonicalTool, handle_pose, head_pose
 from scorers.arbitration import Strategy, arbitrate
 from scorers.attachment import (
@@ -48,6 +48,8 @@ N_WAVELENGTHS = 331
 GEOMETRY_POINTS = 1024
 
 
+#: The material models :meth:`ScoringModels.load` offers, and their weights' names.
+MATERIAL_DOMAINS = {"real": "material", "sim": "material_sim"}
 #: The shape scorers :meth:`ScoringModels.load` offers.
 SHAPE_DOMAINS: tuple[str, ...] = ("toolweb", "sim")
 
@@ -86,18 +88,22 @@ class ScoringModels:
     features: FeatureFunction
 
     @classmethod
-    def load(cls, *, esf_seed: int = 0, shape: str = "toolweb") -> ScoringModels:
+    def load(
+        cls, *, esf_seed: int = 0, shape: str = "toolweb", material: str = "real"
+    ) -> ScoringModels:
         """The shipped models, ESF with a fixed seed, canonical tools from the shape data.
 
         ``shape`` picks the shape scorers: "toolweb" (the networks trained on real
         ToolWeb scans, features = ESF), "sim" (:mod:`scorers.sim_shape`, learned from
         the simulator's trials; features = ESF + extents, clouds with z up), or the path
         of another sim-domain model (a ``sim_shape.pt`` or the folder holding it).
+        ``material`` picks the material model: "real" (trained on every real scan) or
+        "sim" (trained without the real objects the simulated SCiO scans: for runs
+        whose spectra come from the simulator).
         """
         from scorers import esf as esf_module
         from scorers import shape as shape_module
         from scorers.material import MaterialModel
-        from scorers.pierce import PierceModel
 
         def canonical(action: str) -> CanonicalTool:
             record = shape_module.canonical_tool_record(action)
@@ -118,9 +124,12 @@ class ScoringModels:
             def features(points: np.ndarray) -> np.ndarray:
                 return descriptor(points, esf_seed=esf_seed)
 
+        if material not in MATERIAL_DOMAINS:
+            raise ConfigError(f"material model {material!r}: one of {', '.join(MATERIAL_DOMAINS)}")
+        material_model = MaterialModel.load(name=MATERIAL_DOMAINS[material])
         return cls(
-            material=MaterialModel.load(),
-            pierce=PierceModel.load(),
+            material=material_model,
+            pierce=material_model,  # pierceability: P(foam or paper) under its classes
             joint_shape=joint_shape,
             part_shape=part_shape,
             canonical_tool=canonical,
@@ -273,6 +282,7 @@ def score_objects(
     counts = np.array([len(obj.spectra) for obj in objects])
     phi_mat = mean_per_object(models.material.phi_mat(scans, action), counts)
     pierceable = mean_per_object(models.pierce.probability(scans), counts) if pierce else None
+    phi_mat, pierceable = with_known_materials(action, objects, models, phi_mat, pierceable)
     p_part = p_handle = None
     if parts:
         p_part = np.asarray(models.part_shape.p_part(esf, action), dtype=np.float64)
@@ -285,6 +295,39 @@ def score_objects(
         p_handle=p_handle,
         pierceable=pierceable,
     )
+
+
+def with_known_materials(
+    action: str,
+    objects: Sequence[ObservedObject],
+    models: ScoringModels,
+    phi_mat: np.ndarray,
+    pierceable: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """phi_mat and pierceability with every known material in place of the prediction:
+    1 if the known material suits the action (is pierceable), else 0."""
+    known = [(i, obj.capabilities.material) for i, obj in enumerate(objects)]
+    known = [(i, m) for i, m in known if m is not None]
+    if not known:
+        return phi_mat, pierceable
+    table = getattr(models.material, "action_materials", None) or load_action_materials()
+    phi_mat = np.array(phi_mat, dtype=np.float64)
+    pierceable = None if pierceable is None else np.array(pierceable, dtype=np.float64)
+    for index, material in known:
+        phi_mat[index] = float(material in table[action])
+        if pierceable is not None:
+            pierceable[index] = float(material in PIERCEABLE_MATERIALS)
+    return phi_mat, pierceable
+
+
+def material_sources(objects: Sequence[ObservedObject]) -> dict[str, str]:
+    """Which material each object is scored with: "known: wood" or "predicted"."""
+    return {
+        obj.name: f"known: {obj.capabilities.material}"
+        if obj.capabilities.material is not None
+        else "predicted"
+        for obj in objects
+    }
 
 
 def construction_tuples(n: int, m: int = 2) -> np.ndarray:
@@ -473,10 +516,21 @@ def _constructions(
     if strategy.joint_constructions:
         shape = _joint_composite_shape(action, tuples, placements, models)
         objective = phi_cons_joint(phi_subs(shape, material), attachment)
+    elif not parts_trusted(models, action):
+        # The joint model's phi'_shape of the composite stands in for p(part) p(handle).
+        shape = _joint_composite_shape(action, tuples, placements, models)
+        objective = phi_cons(shape, material, attachment)
     else:
         shape = phi_shape_independent(scores.p_part[tuples[:, 0]], scores.p_handle[tuples[:, 1:]])
         objective = phi_cons(shape, material, attachment)
     return _Scored("construction", tuples, objective, shape, material, attachment, found)
+
+
+def parts_trusted(models: ScoringModels, action: str) -> bool:
+    """Whether the part classifiers may score ``action`` (models without ``trusted``
+    are trusted: the sim-domain model is validated per action on its own trials)."""
+    trusted = getattr(models.part_shape, "trusted", None)
+    return True if trusted is None else bool(trusted(action))
 
 
 def _joint_composite_shape(

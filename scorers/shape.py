@@ -152,6 +152,11 @@ class JointShapeModel:
         return {action: self.phi_shape(esf, action) for action in ACTIONS}
 
 
+#: A part classifier is trusted with this many held-out positive tools and this AUC.
+MIN_TRUSTED_POSITIVES = 5
+MIN_TRUSTED_AUC = 0.7
+
+
 class PartShapeModel:
     """p(action part | a) and p(handle | h) classifiers on ESF features of parts."""
 
@@ -183,6 +188,25 @@ class PartShapeModel:
         features = self.scaler.transform(validate_esf(esf, what=what))
         logits = self.classifiers[part](torch.from_numpy(features))
         return expit(logits.double().numpy())
+
+    def trusted(self, action: str) -> bool:
+        """Whether ``action``'s part classifier earned trust on held-out tools: at least
+        ``MIN_TRUSTED_POSITIVES`` held-out positives and an AUC of ``MIN_TRUSTED_AUC``.
+
+        ToolWeb has 8 screwdrivers and 7 squeegees, so screw and squeegee have 2
+        held-out positives each (squeegee's held-out AUC is 0.17): the ranking then
+        scores constructions with the joint model on the composite instead of
+        multiplying by a near-zero p(part).  A card without figures trusts every part.
+        """
+        figures = self.card.get("validation", {}).get("held_out_tool_parts", {}).get(action)
+        if not figures:
+            return True
+        auc = figures.get("auc")
+        return (
+            figures.get("test_positives", 0) >= MIN_TRUSTED_POSITIVES
+            and auc is not None
+            and auc >= MIN_TRUSTED_AUC
+        )
 
     def p_part(self, esf: np.ndarray, action: str) -> np.ndarray:
         """p(action | a): how well each row's object serves as ``action``'s action part."""

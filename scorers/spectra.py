@@ -134,6 +134,13 @@ class Augmentation:
     offset: float = 0.03  # constant baseline shift
     slope: float = 0.03  # baseline tilt across 740-1070 nm (end-to-end)
     gain: float = 0.15  # multiplicative scaling, +- fraction
+    # Another device or session: the two SCiOs of the shared data (one per export)
+    # have white references whose ratio is a smooth curve from 0.974 to 1.019 across
+    # 740-1070 nm, so a new device multiplies a scan by such a curve (three low-order
+    # cosines, this 1-sigma peak amplitude), and its wavelength grid may sit a little
+    # off (a shift up to this many nm, either way).
+    response: float = 0.05
+    shift_nm: float = 2.0
 
     def to_dict(self) -> dict:
         """The magnitudes, for model cards."""
@@ -150,4 +157,25 @@ def augment_spectra(
     offset = rng.normal(0.0, augmentation.offset, size=(n, 1))
     slope = rng.normal(0.0, augmentation.slope, size=(n, 1))
     noise = rng.normal(0.0, augmentation.noise, size=(n, width))
-    return spectra * gain + offset + slope * ramp + noise
+    out = spectra * gain + offset + slope * ramp + noise
+    if augmentation.response > 0:
+        out = out * device_response(n, width, rng, augmentation.response)
+    if augmentation.shift_nm > 0:
+        out = shift_wavelengths(out, rng.uniform(-augmentation.shift_nm, augmentation.shift_nm, n))
+    return out
+
+
+def device_response(n: int, width: int, rng: np.random.Generator, amplitude: float) -> np.ndarray:
+    """(n, width) smooth multiplicative responses: 1 + three low-order cosines."""
+    grid = np.linspace(0.0, np.pi, width)[None, None, :]
+    orders = np.arange(1, 4)[None, :, None]
+    weights = rng.normal(0.0, amplitude / 2.0, size=(n, 3, 1))
+    return 1.0 + (weights * np.cos(orders * grid)).sum(axis=1)
+
+
+def shift_wavelengths(spectra: np.ndarray, shifts_nm: np.ndarray) -> np.ndarray:
+    """Each row resampled as if its wavelength grid sat ``shift`` nm off (1 nm steps)."""
+    grid = np.arange(spectra.shape[1], dtype=np.float64)
+    return np.stack(
+        [np.interp(grid + shift, grid, row) for shift, row in zip(shifts_nm, spectra, strict=True)]
+    )

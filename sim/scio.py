@@ -7,7 +7,9 @@ scans of that material in the shared data:
 
 1. pick a real object of the material, then one of its real scans (uniformly, from the
    scanner's own random stream, so the result depends on the material and the seed only,
-   never on which simulated object is scanned);
+   never on which simulated object is scanned).  Only the objects listed in
+   ``scorers/data/simulator_scans.toml`` are drawn: the material model the simulator
+   ranks with (``material_sim``) never trained on them (but paper's single object);
 2. perturb it the way repeated real scans of one object differ, with sizes measured from the
    10-scans-per-object export (``scio/everyday_objects.csv``): a multiplicative gain
    (log-normal), a baseline tilt across the band, a smooth residual shape borrowed from a
@@ -25,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from scorers.actions import load_simulator_scans
 from scorers.errors import MacgyverError
 from scorers.io.datadir import require_data
 from scorers.io.scio import ScioExport, ScioScan, read_scio_csv
@@ -101,11 +104,13 @@ class MaterialLibrary:
 @cache
 def _library(root: str | None) -> MaterialLibrary:
     exports = [read_scio_csv(require_data(source, root)) for source in SCIO_SOURCES]
+    reserved, _ = load_simulator_scans()
+    allowed = {name for names in reserved.values() for name in names}
     by_material: dict[str, dict[str, list[ScioScan]]] = {name: {} for name in MATERIAL_NAMES}
     for export in exports:
         for scan in export.scans:
             material = (scan.material or "").strip().lower()
-            if material in by_material:
+            if material in by_material and f"{export.path.stem}/{scan.object_name}" in allowed:
                 key = f"{export.path.name}:{scan.object_name}"
                 by_material[material].setdefault(key, []).append(scan)
     empty = [name for name, objects in by_material.items() if not objects]

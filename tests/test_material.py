@@ -100,7 +100,8 @@ def test_phi_mat_is_a_probability_for_every_action(model, scans):
     for action in ACTIONS:
         phi = model.phi_mat(scans, action)
         assert phi.shape == (len(scans),)
-        assert np.all((phi > 0.0) & (phi < 1.0)), action
+        # An expectation over the classes: 1 when every class it gives weight suits.
+        assert np.all((phi >= 0.0) & (phi <= 1.0 + 1e-9)), action
     print({a: round(float(model.phi_mat(scans, a).mean()), 3) for a in ACTIONS})
 
 
@@ -120,7 +121,7 @@ def test_embedding_and_anchor(model, scans):
     bias = float(head.bias.detach())
     logits = np.abs(model.embedding("hit") - embedding) @ weight + bias
     np.testing.assert_allclose(
-        1 / (1 + np.exp(-logits)), model.phi_mat(scans[:5], "hit"), atol=1e-5
+        1 / (1 + np.exp(-logits)), model.phi_mat_dual(scans[:5], "hit"), atol=1e-5
     )
 
 
@@ -152,7 +153,9 @@ def test_object_scores_are_means_over_scans(model, scans):
     np.testing.assert_allclose(model.phi_mat_objects([a, b], "hit"), [
         model.phi_mat(a, "hit").mean(), model.phi_mat(b, "hit").mean()])  # fmt: skip
     np.testing.assert_allclose(
-        pierce.probability_objects([a, b]), [pierce.probability(a).mean(), pierce.probability(b)[0]]
+        pierce.probability_objects([a, b]),
+        [pierce.probability(a).mean(), pierce.probability(b)[0]],
+        rtol=1e-6,  # float32 probabilities averaged two ways
     )
 
 
@@ -200,7 +203,7 @@ def test_held_out_foam_suits_squeegee_and_metal_suits_hit(data_dir, monkeypatch)
     foam, metal = "everyday_objects/styrofoam_block", "objects_scio/Metal_rake"
     held_out = np.isin(scans.objects, [foam, metal])
     table = {a: frozenset({"foam"} if a == "squeegee" else {"metal", "wood"}) for a in ACTIONS}
-    model = fit_material_model(scans.subset(~held_out), table, seed=0, with_classifier=False)
+    model = fit_material_model(scans.subset(~held_out), table, seed=0, with_dual=False)
     foam_scans = scans.spectra[scans.objects == foam]
     metal_scans = scans.spectra[scans.objects == metal]
     squeegee = model.phi_mat_objects([foam_scans, metal_scans], "squeegee")

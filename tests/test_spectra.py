@@ -115,5 +115,23 @@ def test_augmentation_is_seeded_and_bounded():
 
 def test_zero_augmentation_is_identity():
     spectra = _spectra(3)
-    none = Augmentation(noise=0.0, offset=0.0, slope=0.0, gain=0.0)
+    none = Augmentation(noise=0.0, offset=0.0, slope=0.0, gain=0.0, response=0.0, shift_nm=0.0)
     np.testing.assert_array_equal(augment_spectra(spectra, np.random.default_rng(0), none), spectra)
+
+
+def test_device_response_is_smooth_and_near_one():
+    from scorers.spectra import device_response
+
+    response = device_response(200, 331, np.random.default_rng(0), 0.05)
+    assert np.abs(response - 1).max() < 0.25
+    assert np.abs(np.diff(response, axis=1)).max() < 0.01  # no jumps between neighbours
+    assert 0.01 < np.abs(response - 1).mean() < 0.05
+
+
+def test_wavelength_shift_moves_a_band():
+    from scorers.spectra import shift_wavelengths
+
+    grid = np.arange(331.0)
+    band = np.exp(-((grid - 150.0) ** 2) / 50.0)[None, :]
+    shifted = shift_wavelengths(band, np.array([2.0]))
+    assert int(np.argmax(shifted)) == 148  # reading 2 nm further along: the band comes earlier

@@ -36,6 +36,7 @@ MATERIAL_SOURCES = (
     "training/__init__.py",
     "material.py",
     "spectra.py",
+    "familiarity.py",
     "nets.py",
     "data/action_materials.toml",
 )
@@ -201,11 +202,11 @@ def _scores_without(
 ) -> dict[str, list[float]]:
     """phi_mat of ``name``'s scans per action, from a model fitted without its scans."""
     from scorers.actions import load_action_materials
-    from scorers.training.material import fit_material_model
+    from scorers.training.material import PHI_MODE, fit_material_model
 
     held_out = np.isin(scans.objects, seen[name])
     model = fit_material_model(
-        scans.subset(~held_out), load_action_materials(), seed, with_classifier=False
+        scans.subset(~held_out), load_action_materials(), seed, with_dual=PHI_MODE != "expected"
     )
     return {action: model.phi_mat(spectra[name], action).tolist() for action in ACTIONS}
 

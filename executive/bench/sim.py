@@ -305,7 +305,7 @@ def _models(shape: str) -> Any:
     from scorers.ranking import ScoringModels
 
     if shape not in _MODELS:
-        _MODELS[shape] = ScoringModels.load(shape=shape)
+        _MODELS[shape] = ScoringModels.load(shape=shape, material="sim")
     return _MODELS[shape]
 
 

@@ -180,7 +180,8 @@ def _init_worker() -> None:
     from scorers.ranking import ScoringModels
 
     configure_torch(1)
-    _MODELS = ScoringModels.load(shape="toolweb")  # never the model being trained
+    # Never the model being trained; spectra from the simulated SCiO: the sim material model.
+    _MODELS = ScoringModels.load(shape="toolweb", material="sim")
 
 
 def _run_one(job: tuple[TrainingScene, Path]) -> dict[str, Any]:

@@ -2,7 +2,10 @@
 
 Reads a SCiO Lab CSV export; every object (grouped by the object-name column) is
 scored from all its scans: the class probabilities, the pierceability probability
-and phi_mat for every action are the means of the per-scan values.  The weights are
+and phi_mat for every action are the means of the per-scan values.  phi_mat and the
+pierceability are expected values under the class distribution; an object whose
+scans lie far from every training scan is marked unfamiliar (its scores lean on the
+prior, uniform over the five materials).  The weights are
 the shipped ones unless ``--models DIR`` names a folder written by
 ``executive train``.
 """
@@ -21,7 +24,6 @@ from scorers.actions import ACTIONS, MATERIALS
 from scorers.errors import InputError
 from scorers.io.scio import read_scio_csv
 from scorers.material import MaterialModel
-from scorers.pierce import PierceModel
 
 NAME = "material"
 HELP = "predict material, pierceability and phi_mat per action for the objects of a SCiO export"
@@ -42,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="DIR",
-        help="folder with material.pt/pierce.pt and their cards (default: shipped weights)",
+        help="folder with material.pt and its card (default: shipped weights)",
     )
 
 
@@ -52,10 +54,9 @@ def score_export(path: Path, models: Path | None = None) -> dict:
     groups = export.by_object()
     spectra = {name: np.stack([scan.spectrum for scan in scans]) for name, scans in groups.items()}
     material = MaterialModel.load(models)
-    pierce = PierceModel.load(models)
     scores = material.score_objects(spectra)
     names = list(spectra)
-    pierceable = pierce.probability_objects([spectra[name] for name in names], names)
+    pierceable = [scores[name].pierceable for name in names]
     objects = {}
     for index, name in enumerate(names):
         entry = scores[name]
@@ -69,8 +70,11 @@ def score_export(path: Path, models: Path | None = None) -> dict:
         objects[name] = {
             "material": entry.material,
             "probabilities": {m: round(p, 4) for m, p in entry.probabilities.items()},
+            "other": round(entry.other, 4),
             "pierceable": round(float(pierceable[index]), 4),
             "phi_mat": {a: round(p, 4) for a, p in entry.phi_mat.items()},
+            "prior_weight": round(entry.prior_weight, 4),
+            "unfamiliar": entry.unfamiliar,
             "scans": entry.scans,
             "labelled_material": sorted(labelled)[0] if len(labelled) == 1 else None,
         }
@@ -124,7 +128,8 @@ def _material_cells(entry: dict) -> list[str]:
     return [
         str(entry["scans"]),
         labelled,
-        f"[red]{predicted}[/red]" if wrong else predicted,
+        (f"[red]{predicted}[/red]" if wrong else predicted)
+        + (" [yellow](unfamiliar)[/yellow]" if entry["unfamiliar"] else ""),
         f"{entry['probabilities'][predicted]:.2f}",
         _cell(entry["pierceable"]),
     ]

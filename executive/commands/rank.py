@@ -19,11 +19,23 @@ from executive.cli import non_negative_int
 from executive.output import Output
 from scorers.actions import ACTIONS, check_action
 from scorers.arbitration import Strategy
-from scorers.attachment import NO_CAPABILITIES, load_capabilities
+from scorers.attachment import (
+    KNOWN_MATERIALS,
+    NO_CAPABILITIES,
+    assumed_openings,
+    load_capabilities,
+)
 from scorers.errors import ConfigError, InputError
 from scorers.io.ply import read_points
 from scorers.io.scio import read_scio_csv
-from scorers.ranking import Candidate, Mode, ObservedObject, ScoringModels, rank_candidates
+from scorers.ranking import (
+    Candidate,
+    Mode,
+    ObservedObject,
+    ScoringModels,
+    material_sources,
+    rank_candidates,
+)
 
 NAME = "rank"
 HELP = "rank substitutes and constructions for an action from clouds, spectra and capabilities"
@@ -76,6 +88,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="length unit of the clouds, converted to metres (default m); an object over "
         f"{MAX_OBJECT_EXTENT:g} m across is an error",
     )
+    parser.add_argument(
+        "--known-materials",
+        action="store_true",
+        help="score each object with the SCiO export's Material column instead of the "
+        "predicted material (a capabilities file's 'material' entry wins over both)",
+    )
 
 
 def load_models(seed: int) -> ScoringModels:
@@ -88,6 +106,15 @@ def run(args: argparse.Namespace, out: Output) -> int:
     if args.top < 1:
         raise ConfigError(f"--top must be at least 1, got {args.top}")
     objects = read_scene(args.objects, args.scio, args.capabilities, out)
+    if getattr(args, "known_materials", False):
+        objects = with_labelled_materials(objects, args.scio or _default_scio(args.objects), out)
+    openings = assumed_openings({obj.name: obj.capabilities for obj in objects})
+    for name, note in openings.items():
+        out.info(f"{name}: no grasp_opening given, assumed {note}")
+    sources = material_sources(objects)
+    known = sorted(name for name, source in sources.items() if source != "predicted")
+    if known:
+        out.info(f"known materials used for {', '.join(known)}; predicted for the rest")
     objects = in_metres(objects, args.objects, args.units, out)
     models = load_models(args.seed)
     features = {
@@ -105,7 +132,8 @@ def run(args: argparse.Namespace, out: Output) -> int:
         features=features,
     )
     if out.json_mode:
-        out.json(ranking_json(action, args.mode, args.strategy, len(objects), ranking))
+        document = ranking_json(action, args.mode, args.strategy, len(objects), ranking)
+        out.json({**document, "materials": sources, "assumed_grasp_openings": openings})
     else:
         out.print(ranking_table(action, ranking, args.top))
     return 0
@@ -144,6 +172,36 @@ def read_scene(
         )
         for name, path in zip(names, clouds, strict=True)
     ]
+
+
+def with_labelled_materials(
+    objects: list[ObservedObject], scio: Path, out: Output
+) -> list[ObservedObject]:
+    """Each object with the SCiO export's Material column as its known material
+    (unless its capabilities already name one); objects without a label stay predicted."""
+    labels: dict[str, set[str]] = {}
+    for scan in read_scio_csv(scio).scans:
+        if scan.material:
+            labels.setdefault(scan.object_name, set()).add(scan.material.strip().lower())
+    result, unlabelled = [], []
+    for obj in objects:
+        named = labels.get(obj.name, set())
+        if obj.capabilities.material is not None or not named:
+            if obj.capabilities.material is None:
+                unlabelled.append(obj.name)
+            result.append(obj)
+            continue
+        if len(named) > 1:
+            raise InputError(
+                f"{scio}: object {obj.name!r} is labelled {' and '.join(sorted(named))}"
+            )
+        material = named.pop()
+        material = material if material in KNOWN_MATERIALS else "other"
+        capabilities = replace(obj.capabilities, material=material)
+        result.append(replace(obj, capabilities=capabilities))
+    if unlabelled:
+        out.warn(f"{scio}: no Material for {', '.join(unlabelled)}: predicted instead")
+    return result
 
 
 def in_metres(

@@ -107,6 +107,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--gui", action="store_true", help="open the simulator's window")
     parser.add_argument(
+        "--capabilities",
+        type=Path,
+        metavar="FILE.json",
+        help="capabilities per segment name (pierces, grasps, magnets, grasp_opening, and a "
+        "known 'material' used instead of the predicted one); an entry replaces the scene's",
+    )
+    parser.add_argument(
         "--config", type=Path, help="robot configuration TOML (see executive/config.py)"
     )
     parser.add_argument(
@@ -357,8 +364,9 @@ def execute(
     # Before the world: a missing model is a setup error.
     served_sim = not config.simulated and (args.scene is not None or args.objects is not None)
     shape = args.shape_model or config.shape_scorers(served_sim=served_sim)
-    models = ScoringModels.load(shape=shape)
-    out.info(f"ranking with the {shape} shape scorers")
+    material = "sim" if served_sim or config.backend("scio") == "sim" else "real"
+    models = ScoringModels.load(shape=shape, material=material)
+    out.info(f"ranking with the {shape} shape scorers and the {material} material model")
     shared = SharedResources()
     params: SegmentationParams | None = None
     capabilities: dict[str, Any] = {}
@@ -375,6 +383,10 @@ def execute(
             params, capabilities = served_sim_knowledge(args, config)
         if config.segmentation is not None:  # the robot configuration's own settings win
             params = config.segmentation
+        if getattr(args, "capabilities", None) is not None:
+            from scorers.attachment import load_capabilities
+
+            capabilities = {**capabilities, **load_capabilities(args.capabilities)}
         install_device_session(args, config, shared)
         devices = create_devices(config.devices, shared=shared)
     except BaseException:

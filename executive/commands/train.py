@@ -28,7 +28,7 @@ EXAMPLES = [
 ]
 #: ``all`` is every model trained from the shared data; ``sim-shape`` learns from the
 #: simulator's own trials instead (it runs them first: about 35 minutes on 2 cores).
-TARGETS = ("material", "pierce", "shape", "sim-shape", "all")
+TARGETS = ("material", "material-sim", "pierce", "shape", "sim-shape", "all")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -74,6 +74,20 @@ def _train_material(data: Path, out_dir: Path, seed: int, progress, args) -> dic
     )
 
 
+def _train_material_sim(data: Path, out_dir: Path, seed: int, progress, args) -> dict:
+    from scorers.training.material import train_material
+
+    return train_material(
+        data,
+        out_dir,
+        seed,
+        progress,
+        smm50=args.smm50,
+        validate=not args.no_validation,
+        simulator=True,
+    )
+
+
 def _train_pierce(data: Path, out_dir: Path, seed: int, progress, args) -> dict:
     from scorers.training.pierce import train_pierce
 
@@ -104,6 +118,7 @@ def _train_sim_shape(data: Path | None, out_dir: Path, seed: int, progress, args
 
 TRAINERS = {
     "material": _train_material,
+    "material-sim": _train_material_sim,
     "pierce": _train_pierce,
     "shape": _train_shape,
     "sim-shape": _train_sim_shape,
@@ -116,7 +131,8 @@ def run(args: argparse.Namespace, out: Output) -> int:
     out_dir = args.out if args.out is not None else MODELS_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     configure_torch()
-    targets = ("material", "pierce", "shape") if args.target == "all" else (args.target,)
+    everything = ("material", "material-sim", "pierce", "shape")
+    targets = everything if args.target == "all" else (args.target,)
     summary = {}
     for target in targets:
         started = time.monotonic()
@@ -135,7 +151,7 @@ def run(args: argparse.Namespace, out: Output) -> int:
 def _headline(target: str, card: dict) -> str:
     """One line of validation figures from a card."""
     validation = card.get("validation") or {}
-    if target == "material" and validation:
+    if target in ("material", "material-sim") and validation:
         return (
             f"material accuracy {validation['material_accuracy']:.1%}, "
             f"phi_mat accuracy {validation['phi_mat_accuracy']:.1%} ({validation['scheme']})"

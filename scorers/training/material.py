@@ -31,8 +31,25 @@ import numpy as np
 import torch
 
 from scorers import modelio
-from scorers.actions import ACTION_MATERIALS_PATH, ACTIONS, MATERIALS, load_action_materials
-from scorers.material import MODEL_NAME, MaterialModel, label_set_key
+from scorers.actions import (
+    ACTION_MATERIALS_PATH,
+    ACTIONS,
+    MATERIALS,
+    PIERCEABLE_MATERIALS,
+    SIMULATOR_SCANS_PATH,
+    load_action_materials,
+    load_simulator_scans,
+)
+from scorers.errors import InputError
+from scorers.familiarity import Familiarity
+from scorers.material import (
+    CLASSES,
+    MODEL_NAME,
+    OTHER,
+    SIM_MODEL_NAME,
+    MaterialModel,
+    label_set_key,
+)
 from scorers.nets import (
     DualNetwork,
     MLPClassifier,
@@ -73,7 +90,11 @@ CLASSIFIER_HYPER = {
     "batch_size": 64,
     "lr": 1e-3,
     "weight_decay": 1e-4,
+    "ensemble": 5,  # members with different seeds; their mean distribution is used
 }
+#: phi_mat from the class distribution ("expected"), the dual networks, or their mean;
+#: chosen by held-out objects and collections (bench/material_loo.py).
+PHI_MODE = "expected"
 VALIDATION_FOLDS = 5
 
 
@@ -85,6 +106,8 @@ def hyperparameters() -> dict:
         "scans_per_object": SCANS_PER_OBJECT,
         "dual": dict(DUAL_HYPER),
         "classifier": dict(CLASSIFIER_HYPER),
+        "classes": list(CLASSES),
+        "phi_mode": PHI_MODE,
         "pairs": "in-batch: all (positive, positive) pairs = 1, (positive, negative) = 0",
     }
 
@@ -143,35 +166,42 @@ def fit_action_network(
     return network, anchor.to(modelio.STORAGE_DTYPE).float()
 
 
-def fit_classifier(
+def class_labels(materials: np.ndarray) -> np.ndarray:
+    """Each scan's class index in ``CLASSES``: one of the five materials, else "other"."""
+    return np.array([CLASSES.index(m if m in MATERIALS else OTHER) for m in materials])
+
+
+def fit_classifiers(
     train: ScanSet,
     preprocessor: SpectrumPreprocessor,
     seed: int,
     progress: ProgressFn | None = None,
-) -> MLPClassifier:
-    """Train the 5-class material classifier on the scans of the five materials."""
-    keep = np.isin(train.materials, MATERIALS)
-    x, labels = train.spectra[keep], train.materials[keep]
-    y = np.array([MATERIALS.index(m) for m in labels])
+) -> list[MLPClassifier]:
+    """Train the classifier ensemble on every scan: the five materials and "other"."""
+    x, y = train.spectra, class_labels(train.materials)
     # Balance the classes by scans (every object has >= 10 after expansion).
-    counts = np.bincount(y, minlength=len(MATERIALS)).astype(np.float64)
-    weight = np.where(counts > 0, counts.sum() / (len(MATERIALS) * np.maximum(counts, 1)), 0.0)
-    torch.manual_seed(sub_seed(seed, "classifier"))
-    classifier = MLPClassifier(
-        331,
-        CLASSIFIER_HYPER["hidden"],
-        len(MATERIALS),
-        activation=CLASSIFIER_HYPER["activation"],
-        dropout=CLASSIFIER_HYPER["dropout"],
-    )
-    train_classifier(
-        classifier, x, y,
-        epochs=CLASSIFIER_HYPER["epochs"], batch_size=CLASSIFIER_HYPER["batch_size"],
-        lr=CLASSIFIER_HYPER["lr"], weight_decay=CLASSIFIER_HYPER["weight_decay"],
-        seed=sub_seed(seed, "classifier"), augment=spectrum_augmenter(preprocessor),
-        class_weight=weight, progress=progress, label="material classifier",
-    )  # fmt: skip
-    return modelio.round_like_storage(classifier)
+    counts = np.bincount(y, minlength=len(CLASSES)).astype(np.float64)
+    weight = np.where(counts > 0, counts.sum() / (len(CLASSES) * np.maximum(counts, 1)), 0.0)
+    members = []
+    for member in range(CLASSIFIER_HYPER["ensemble"]):
+        name = "classifier" if member == 0 else f"classifier-{member}"
+        torch.manual_seed(sub_seed(seed, name))
+        classifier = MLPClassifier(
+            331,
+            CLASSIFIER_HYPER["hidden"],
+            len(CLASSES),
+            activation=CLASSIFIER_HYPER["activation"],
+            dropout=CLASSIFIER_HYPER["dropout"],
+        )
+        train_classifier(
+            classifier, x, y,
+            epochs=CLASSIFIER_HYPER["epochs"], batch_size=CLASSIFIER_HYPER["batch_size"],
+            lr=CLASSIFIER_HYPER["lr"], weight_decay=CLASSIFIER_HYPER["weight_decay"],
+            seed=sub_seed(seed, name), augment=spectrum_augmenter(preprocessor),
+            class_weight=weight, progress=progress, label=f"material classifier {member + 1}",
+        )  # fmt: skip
+        members.append(modelio.round_like_storage(classifier))
+    return members
 
 
 def fit_material_model(
@@ -180,25 +210,40 @@ def fit_material_model(
     seed: int,
     progress: ProgressFn | None = None,
     *,
-    with_classifier: bool = True,
+    with_dual: bool = True,
 ) -> MaterialModel:
-    """Train every network of the material model on ``scans`` (no file I/O)."""
+    """Train every network of the material model on ``scans`` (no file I/O).
+
+    ``with_dual=False`` skips the dual networks (the model then has none): enough
+    wherever phi_mat comes from the class distribution (``PHI_MODE = "expected"``).
+    A label set with fewer than two positive scans (one collection held out) gets a
+    placeholder too: its dual figures are then meaningless, the expected ones not.
+    """
     configure_torch()
     train, preprocessor = prepare_training(scans, seed)
     networks, anchors, action_networks = {}, {}, {}
     for action in ACTIONS:
         key = label_set_key(table[action])
         action_networks[action] = key
-        if key not in networks:
+        if key in networks:
+            continue
+        positives = int(np.isin(train.materials, sorted(table[action])).sum())
+        if not with_dual:
+            continue
+        if 2 <= positives < len(train):
             networks[key], anchors[key] = fit_action_network(
                 train, preprocessor, table[action], seed, progress
             )
-    classifier = (
-        fit_classifier(train, preprocessor, seed, progress)
-        if with_classifier
-        else MLPClassifier(331, CLASSIFIER_HYPER["hidden"], len(MATERIALS))
-    )
-    return MaterialModel(preprocessor, networks, anchors, action_networks, classifier, table)
+        else:
+            networks[key] = DualNetwork(331, DUAL_HYPER["hidden"], DUAL_HYPER["embed_dim"])
+            anchors[key] = torch.zeros(DUAL_HYPER["embed_dim"])
+    classifiers = fit_classifiers(train, preprocessor, seed, progress)
+    familiarity = Familiarity.fit(preprocessor.transform(train.spectra), train.objects)
+    phi_mode = PHI_MODE if with_dual else "expected"
+    return MaterialModel(
+        preprocessor, networks, anchors, action_networks, classifiers, table,
+        familiarity=familiarity, phi_mode=phi_mode,
+    )  # fmt: skip
 
 
 def object_folds(scans: ScanSet, n_folds: int | None, seed: int) -> list[list[str]]:
@@ -219,11 +264,33 @@ def object_folds(scans: ScanSet, n_folds: int | None, seed: int) -> list[list[st
     return [fold for fold in folds if fold]
 
 
+def collection_of(name: str) -> str:
+    """The export an object id comes from ("everyday_objects/ball" -> "everyday_objects")."""
+    return name.split("/", 1)[0]
+
+
+def collection_folds(scans: ScanSet) -> list[list[str]]:
+    """One fold per collection (training file): every object of it held out at once."""
+    groups: dict[str, list[str]] = {}
+    for name in scans.object_names():
+        groups.setdefault(collection_of(name), []).append(name)
+    return list(groups.values())
+
+
+def shared_materials(scans: ScanSet) -> set[str]:
+    """The five-class materials present in every collection (the cross-collection test
+    can only score those: a class absent from training cannot be predicted)."""
+    by_collection: dict[str, set[str]] = {}
+    for name, material in scans.object_material().items():
+        by_collection.setdefault(collection_of(name), set()).add(material)
+    shared = set.intersection(*by_collection.values()) if by_collection else set()
+    return shared & set(MATERIALS)
+
+
 def held_out_rows(
     fold: list[str], scans: ScanSet, table: Mapping[str, frozenset[str]], seed: int
-) -> list[tuple]:
-    """Train without ``fold``'s objects; score each of them: (name, material, scores,
-    per-scan predicted classes)."""
+) -> list[dict]:
+    """Train without ``fold``'s objects; score each of them (all its scans)."""
     test = np.isin(scans.objects, fold)
     model = fit_material_model(scans.subset(~test), table, seed)
     material_of = scans.object_material()
@@ -231,7 +298,17 @@ def held_out_rows(
     for name in fold:
         spectra = scans.spectra[scans.objects == name]
         scores = model.score_objects({name: spectra})[name]
-        rows.append((name, material_of[name], scores, model.classify(spectra).argmax(axis=1)))
+        dual = {a: float(model.phi_mat_dual(spectra, a).mean()) for a in ACTIONS}
+        expected = {a: float(model.phi_mat_expected(spectra, a).mean()) for a in ACTIONS}
+        rows.append(
+            {
+                "name": name,
+                "material": material_of[name],
+                "scores": scores,
+                "scan_classes": model.classify(spectra).argmax(axis=1),
+                "phi": {"expected": expected, "dual": dual},
+            }
+        )
     return rows
 
 
@@ -243,43 +320,90 @@ def evaluate_held_out(
     progress: ProgressFn | None = None,
     *,
     workers: int = 1,
+    materials: set[str] | None = None,
 ) -> dict:
     """Train on all objects but a fold's, score the fold's objects; pool over folds.
 
     Object-level predictions average the probabilities of the object's scans (as the
-    CLI does).  Returns accuracies, per-material counts and the confusion matrix.
+    CLI does).  ``materials`` restricts the figures to objects of those materials
+    (the cross-collection protocol scores only the shared ones).
     """
     function = partial(held_out_rows, scans=scans, table=dict(table), seed=seed)
     per_fold = map_folds(function, folds, workers=workers, progress=progress,
                          label="material: held-out folds")  # fmt: skip
-    return summarise([row for rows in per_fold for row in rows], table)
+    rows = [row for rows in per_fold for row in rows]
+    if materials is not None:
+        rows = [row for row in rows if row["material"] in materials]
+    return summarise(rows, table)
 
 
-def summarise(rows: list, table: Mapping[str, frozenset[str]]) -> dict:
-    """Accuracies from per-object held-out scores (see ``evaluate_held_out``)."""
-    classified = [row for row in rows if row[1] in MATERIALS]
+def expected_calibration_error(probabilities: np.ndarray, truth: np.ndarray, bins: int = 10):
+    """ECE of the top class: the gap between confidence and accuracy, binned, weighted."""
+    if len(truth) == 0:
+        return float("nan")
+    confidence = probabilities.max(axis=1)
+    correct = probabilities.argmax(axis=1) == truth
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    total = 0.0
+    for low, high in zip(edges[:-1], edges[1:], strict=True):
+        inside = (confidence > low) & (confidence <= high)
+        if inside.any():
+            total += inside.mean() * abs(correct[inside].mean() - confidence[inside].mean())
+    return float(total)
+
+
+def binary_figures(truth: np.ndarray, score: np.ndarray) -> dict:
+    """Accuracy at 0.5, the confusion counts and the AUC of one suit / not-suit score."""
+    from scorers.metrics import auc
+
+    predicted = score > 0.5
+    return {
+        "accuracy": float((truth == predicted).mean()) if len(truth) else float("nan"),
+        "auc": auc(score, truth) if 0 < truth.sum() < len(truth) else None,
+        "true_positive": int((truth & predicted).sum()),
+        "true_negative": int((~truth & ~predicted).sum()),
+        "false_positive": int((~truth & predicted).sum()),
+        "false_negative": int((truth & ~predicted).sum()),
+    }
+
+
+def summarise(rows: list[dict], table: Mapping[str, frozenset[str]]) -> dict:
+    """Accuracies, confusion, calibration and phi_mat figures from held-out rows."""
+    classified = [row for row in rows if row["material"] in MATERIALS]
     confusion = np.zeros((len(MATERIALS), len(MATERIALS)), dtype=int)
     scan_hits = scan_total = 0
-    for _, material, scores, scan_classes in classified:
-        truth = MATERIALS.index(material)
-        confusion[truth, MATERIALS.index(scores.material)] += 1
-        scan_hits += int((scan_classes == truth).sum())
-        scan_total += len(scan_classes)
+    for row in classified:
+        truth = MATERIALS.index(row["material"])
+        confusion[truth, MATERIALS.index(row["scores"].material)] += 1
+        scan_hits += int((row["scan_classes"] == truth).sum())
+        scan_total += len(row["scan_classes"])
     per_material = {
         m: {"correct": int(confusion[i, i]), "objects": int(confusion[i].sum())}
         for i, m in enumerate(MATERIALS)
     }
-    phi = {}
-    for action in ACTIONS:
-        truth = np.array([row[1] in table[action] for row in rows])
-        predicted = np.array([row[2].phi_mat[action] > 0.5 for row in rows])
-        phi[action] = {
-            "accuracy": float((truth == predicted).mean()),
-            "true_positive": int((truth & predicted).sum()),
-            "true_negative": int((~truth & ~predicted).sum()),
-            "false_positive": int((~truth & predicted).sum()),
-            "false_negative": int((truth & ~predicted).sum()),
+    probabilities = np.array(
+        [[row["scores"].probabilities[m] for m in MATERIALS] for row in classified]
+    ).reshape(-1, len(MATERIALS))
+    truths = np.array([MATERIALS.index(row["material"]) for row in classified], dtype=int)
+    phi: dict[str, dict] = {}
+    modes: dict[str, dict] = {}
+    for mode in ("expected", "dual", "mean"):
+        per_action = {}
+        for action in ACTIONS:
+            truth = np.array([row["material"] in table[action] for row in rows], dtype=bool)
+            score = np.array([_mode_score(row["phi"], mode, action) for row in rows])
+            per_action[action] = binary_figures(truth, score)
+        modes[mode] = {
+            "accuracy": _mean([per_action[a]["accuracy"] for a in ACTIONS]),
+            "auc": _mean(
+                [per_action[a]["auc"] for a in ACTIONS if per_action[a]["auc"] is not None]
+            ),
+            "per_action": per_action,
         }
+    for action in ACTIONS:
+        phi[action] = modes[PHI_MODE]["per_action"][action]
+    pierce_truth = np.array([row["material"] in PIERCEABLE_MATERIALS for row in rows], dtype=bool)
+    pierce_score = np.array([row["scores"].pierceable for row in rows])
     return {
         "material_accuracy": float(np.trace(confusion) / max(1, confusion.sum())),
         "material_scan_accuracy": float(scan_hits / max(1, scan_total)),
@@ -289,18 +413,56 @@ def summarise(rows: list, table: Mapping[str, frozenset[str]]) -> dict:
             "rows_true_cols_predicted": list(MATERIALS),
             "counts": confusion.tolist(),
         },  # fmt: skip
-        "phi_mat_accuracy": float(np.mean([phi[a]["accuracy"] for a in ACTIONS])),
+        "material_ece": expected_calibration_error(probabilities, truths),
+        "phi_mat_mode": PHI_MODE,
+        "phi_mat_accuracy": modes[PHI_MODE]["accuracy"],
+        "phi_mat_auc": modes[PHI_MODE]["auc"],
         "phi_mat_objects": len(rows),
         "phi_mat": phi,
+        "phi_mat_modes": {
+            m: {"accuracy": v["accuracy"], "auc": v["auc"]} for m, v in modes.items()
+        },
+        "pierceability": binary_figures(pierce_truth, pierce_score),
+        "unfamiliar_objects": sum(1 for row in rows if row["scores"].unfamiliar),
         "objects": {
-            row[0]: {
-                "material": row[1],
-                "predicted": row[2].material,
-                "phi_mat": {a: round(row[2].phi_mat[a], 4) for a in ACTIONS},
+            row["name"]: {
+                "material": row["material"],
+                "predicted": row["scores"].material,
+                "pierceable": round(row["scores"].pierceable, 4),
+                "prior_weight": round(row["scores"].prior_weight, 4),
+                "phi_mat": {a: round(row["scores"].phi_mat[a], 4) for a in ACTIONS},
             }
             for row in rows
         },  # fmt: skip
     }
+
+
+def _mode_score(phi: dict, mode: str, action: str) -> float:
+    if mode == "mean":
+        return 0.5 * (phi["expected"][action] + phi["dual"][action])
+    return phi[mode][action]
+
+
+def _mean(values: list) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
+def simulator_split(scans: ScanSet) -> tuple[np.ndarray, dict]:
+    """The scans the simulator's material model may train on (a mask), and the split
+    for its card: the objects the simulated SCiO scans are held out, but those listed
+    ``in_sample`` (a material with a single real object)."""
+    reserved, in_sample = load_simulator_scans()
+    names = {name for group in reserved.values() for name in group}
+    unknown = sorted(names - set(scans.object_names()))
+    if unknown:
+        raise InputError(f"{SIMULATOR_SCANS_PATH}: no training scans of {', '.join(unknown)}")
+    held_out = sorted(names - in_sample)
+    split = {
+        "file": {"path": SIMULATOR_SCANS_PATH.name, "sha256": sha256_file(SIMULATOR_SCANS_PATH)},
+        "held_out_for_simulator": held_out,
+        "in_sample_for_simulator": sorted(in_sample & names),
+    }
+    return ~np.isin(scans.objects, held_out), split
 
 
 def train_material(
@@ -312,22 +474,35 @@ def train_material(
     smm50: Path | None = None,
     table_path: Path | None = None,
     validate: bool = True,
+    simulator: bool = False,
 ) -> dict:
-    """Train the material model on all data, validate it, write weights + card; return card."""
+    """Train the material model, validate it, write weights + card; return the card.
+
+    ``simulator``: the model the simulator ranks with (``material_sim``): trained
+    without the objects the simulated SCiO scans, and without dual networks.
+    """
     table_file = Path(table_path) if table_path is not None else ACTION_MATERIALS_PATH
     table = load_action_materials(table_file)
     scans = load_scans(Path(data_root), smm50=smm50)
+    split = None
+    if simulator:
+        keep, split = simulator_split(scans)
+        scans = scans.subset(keep)
     metrics: dict = {}
     if validate:
         folds = object_folds(scans, VALIDATION_FOLDS, seed)
         summary = evaluate_held_out(scans, table, seed, folds, progress)
         summary.pop("objects")
         metrics = {"scheme": f"{len(folds)}-fold, grouped by object (seeded)", **summary}
-    model = fit_material_model(scans, table, seed, progress)
+    model = fit_material_model(scans, table, seed, progress, with_dual=not simulator)
     card = {
-        "description": "phi_mat dual networks per action (shared by actions with the same "
-        "materials) and a 5-class material classifier, on SCiO spectra (740-1070 nm)",
+        "description": "material classifier ensemble (five materials and other) with "
+        "familiarity; phi_mat and pierceability as expected values under its class "
+        "distribution"
+        + ("" if simulator else "; the paper's phi_mat dual networks per action")
+        + "; on SCiO spectra (740-1070 nm)",
         "data": scans.sources,
+        "split": split or {"held_out_for_simulator": [], "note": "trained on every object"},
         "action_materials_file": {"path": table_file.name, "sha256": sha256_file(table_file)},
         "action_materials": {a: sorted(m) for a, m in table.items()},
         "action_networks": model.action_networks,
@@ -337,7 +512,8 @@ def train_material(
         "hyperparameters": hyperparameters(),
         "validation": metrics,
     }
-    return modelio.save_model(MODEL_NAME, model.to_payload(), card, out_dir)
+    name = SIM_MODEL_NAME if simulator else MODEL_NAME
+    return modelio.save_model(name, model.to_payload(), card, out_dir)
 
 
 def _counts(scans: ScanSet) -> dict:

@@ -100,8 +100,10 @@ def evaluate_held_out(
     progress: ProgressFn | None = None,
     *,
     workers: int = 1,
+    materials: set[str] | None = None,
 ) -> dict:
-    """Object-level accuracy (mean probability > 0.5) with each fold's objects held out."""
+    """Object-level accuracy (mean probability > 0.5) with each fold's objects held out
+    (``materials``: only objects of those materials count)."""
     material_of = scans.object_material()
     function = partial(held_out_probabilities, scans=scans, seed=seed)
     per_fold = map_folds(function, folds, workers=workers, progress=progress,
@@ -110,6 +112,7 @@ def evaluate_held_out(
         name: {"material": material_of[name], "probability": round(probability, 4)}
         for result in per_fold
         for name, probability in result.items()
+        if materials is None or material_of[name] in materials
     }
     truth = np.array([pierce_labels(np.array([o["material"]]))[0] > 0 for o in objects.values()])
     predicted = np.array([o["probability"] > 0.5 for o in objects.values()])

@@ -48,6 +48,7 @@ from scorers.actions import ACTIONS
 from scorers.errors import InputError
 from scorers.esf import esf
 from scorers.io.ply import read_points
+from scorers.metrics import auc  # noqa: F401 (re-exported for older imports)
 from scorers.nets import (
     DualNetwork,
     MLPClassifier,
@@ -432,17 +433,6 @@ def _part_block(
         rows.append(block)
         actions += [tool.action] * len(block)
     return np.concatenate(rows), np.array(actions)
-
-
-def auc(scores: np.ndarray, labels: np.ndarray) -> float:
-    """Area under the ROC curve (Mann-Whitney U, ties counted half)."""
-    labels = np.asarray(labels, dtype=bool)
-    positives, negatives = scores[labels], scores[~labels]
-    if len(positives) == 0 or len(negatives) == 0:
-        return float("nan")
-    greater = (positives[:, None] > negatives[None, :]).sum()
-    ties = (positives[:, None] == negatives[None, :]).sum()
-    return float((greater + 0.5 * ties) / (len(positives) * len(negatives)))
 
 
 def _finite_or_none(value: float) -> float | None:
