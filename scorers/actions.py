@@ -29,6 +29,16 @@ PIERCEABLE_MATERIALS: frozenset[str] = frozenset({"foam", "paper"})
 ACTION_MATERIALS_PATH = Path(__file__).resolve().parent / "data" / "action_materials.toml"
 
 
+def read_toml(path: Path) -> dict:
+    """A TOML data file's document; InputError naming the file if missing or invalid."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
+
+
 def check_action(name: str) -> str:
     """Return ``name`` if it is a known action, else raise InputError listing the known ones."""
     if name not in ACTIONS:
@@ -43,12 +53,7 @@ def load_action_materials(path: str | os.PathLike[str] | None = None) -> dict[st
     InputError naming the file and the entry otherwise.
     """
     path = Path(path) if path is not None else ACTION_MATERIALS_PATH
-    try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    document = read_toml(path)
     table = document.get("actions")
     if not isinstance(table, dict):
         raise InputError(f"{path}: expected an [actions] table")
@@ -85,12 +90,7 @@ def load_simulator_scans(
     """The real objects the simulated SCiO scans, per material, and those of them the
     simulator's material model also trains on (``in_sample``)."""
     path = Path(path) if path is not None else SIMULATOR_SCANS_PATH
-    try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    document = read_toml(path)
     objects = document.get("objects")
     if not isinstance(objects, dict) or set(objects) != set(MATERIALS):
         raise InputError(f"{path}: [objects] must list every one of {', '.join(MATERIALS)}")

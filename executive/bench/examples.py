@@ -332,6 +332,9 @@ def _truth_text(record: dict[str, Any]) -> str:
 
 # --- the whole folder ------------------------------------------------------------------
 
+#: The files of the dataset beside ``objects/`` (other files in the folder are not its).
+DATASET_FILES = ("scio.csv", "objects.json", "sets.json", "README.md")
+
 
 def generate(
     folder: Path,
@@ -375,7 +378,8 @@ def generate(
         "seconds": round(time.perf_counter() - started, 1),
     }
     (folder / "README.md").write_text(readme(summary, sets, rendered, objects), encoding="utf-8")
-    summary["bytes"] = sum(path.stat().st_size for path in folder.rglob("*") if path.is_file())
+    written = [*objects_dir.glob("*.ply"), *(folder / name for name in DATASET_FILES)]
+    summary["bytes"] = sum(path.stat().st_size for path in written if path.is_file())
     return summary
 
 

@@ -410,22 +410,14 @@ def test_a_second_run_on_a_leased_arm_exits_3_and_the_first_goes_on(tmp_path) ->
     connect (exit 3, lease_held) while the first is mid-pick; the first is untouched.
     Before the fix both drove the arm (the second ran on into its own pick)."""
     from tests.hil.test_sigterm import Child as RunChild
-    from tests.hil.test_sigterm import run_command, served_scene
+    from tests.hil.test_sigterm import run_command, run_until_its_pick, served_scene
 
     arm = MockArm()
     arm.script.add("pick", seconds=math.inf)  # the first run's pick never ends by itself
     with served_scene(arm) as (endpoint, _nodes):
-        first = RunChild(run_command(endpoint, tmp_path / "first.jsonl"))
+        first = run_until_its_pick(arm, endpoint, tmp_path / "first.jsonl")
         second = None
         try:
-            wait_until(
-                lambda: (
-                    any(call[0] == "pick" for call in arm.calls) or first.process.poll() is not None
-                ),
-                within=100,
-                what="the first run's pick",
-            )
-            assert first.process.poll() is None, first.finish(within=5)
             second = RunChild(run_command(endpoint, tmp_path / "second.jsonl"))
             code, stderr = second.finish(within=100)
             print(f"second run: exit {code}: {stderr.strip().splitlines()[-1]}")

@@ -60,8 +60,16 @@ class Child:
             command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
         self.lines: list[str] = []
+        self.errors: list[str] = []
         self._seen = threading.Condition()
-        threading.Thread(target=self._pump, daemon=True).start()
+        # One reader per pipe, each to its end: finish() joins them, so every line the
+        # child printed is in ``lines`` (communicate() would race the stdout reader).
+        self._readers = [
+            threading.Thread(target=self._pump, daemon=True),
+            threading.Thread(target=self._pump_errors, daemon=True),
+        ]
+        for reader in self._readers:
+            reader.start()
 
     def _pump(self) -> None:
         assert self.process.stdout is not None
@@ -69,6 +77,10 @@ class Child:
             with self._seen:
                 self.lines.append(line.rstrip("\n"))
                 self._seen.notify_all()
+
+    def _pump_errors(self) -> None:
+        assert self.process.stderr is not None
+        self.errors.extend(self.process.stderr)
 
     def wait_for(self, text: str, *, within: float) -> None:
         with self._seen:
@@ -80,17 +92,24 @@ class Child:
     def finish(self, *, within: float) -> tuple[int, str]:
         """Wait for the exit; its code and stderr."""
         try:
-            _, stderr = self.process.communicate(timeout=within)
+            self.process.wait(timeout=within)
         except subprocess.TimeoutExpired:
             self.process.kill()
-            _, stderr = self.process.communicate(timeout=10)
+            self._join()
+            stderr = "".join(self.errors)
             pytest.fail(f"the child did not exit within {within} s of SIGTERM: {stderr[-2000:]}")
-        return self.process.returncode, stderr
+        self._join()
+        return self.process.returncode, "".join(self.errors)
+
+    def _join(self) -> None:
+        self.process.wait(timeout=10)
+        for reader in self._readers:
+            reader.join(timeout=10)
 
     def kill(self) -> None:
         if self.process.poll() is None:
             self.process.kill()
-            self.process.communicate(timeout=10)
+            self._join()
 
 
 _RUN_LOOP_CHILD = textwrap.dedent(
@@ -182,6 +201,24 @@ def run_command(endpoint: str, record: Path) -> list[str]:
     ]
 
 
+def run_until_its_pick(arm: MockArm, endpoint: str, record: Path) -> Child:
+    """``executive run`` in a child, once the served mock arm got its first pick."""
+    child = Child(run_command(endpoint, record))
+    try:
+        wait_until(
+            lambda: (
+                any(call[0] == "pick" for call in arm.calls) or child.process.poll() is not None
+            ),
+            within=100,
+            what="the run's first pick",
+        )
+        assert child.process.poll() is None, child.finish(within=5)
+    except BaseException:
+        child.kill()
+        raise
+    return child
+
+
 @pytest.mark.slow
 def test_sigterm_mid_pick_stops_the_arm_and_ends_the_recording(tmp_path: Path) -> None:
     """``executive run --backend hardware`` against nodes served here; SIGTERM mid-pick."""
@@ -190,16 +227,8 @@ def test_sigterm_mid_pick_stops_the_arm_and_ends_the_recording(tmp_path: Path) -
     with served_scene(arm) as (endpoint, nodes):
         record = tmp_path / "run.jsonl"
         began = time.monotonic()
-        child = Child(run_command(endpoint, record))
+        child = run_until_its_pick(arm, endpoint, record)
         try:
-            wait_until(
-                lambda: (
-                    any(call[0] == "pick" for call in arm.calls) or child.process.poll() is not None
-                ),
-                within=100,
-                what="the run's first pick",
-            )
-            assert child.process.poll() is None, child.finish(within=5)
             reached = time.monotonic() - began
             arm_node = nodes[0]
             os.kill(child.process.pid, signal.SIGTERM)
