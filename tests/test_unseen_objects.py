@@ -238,3 +238,19 @@ def test_an_untrusted_action_scores_constructions_by_the_composite():
     joint = {c.objects: c.terms["shape"] for c in fallback if c.feasible}
     print(shapes, joint)
     assert shapes.keys() == joint.keys() and shapes != joint
+
+
+# ------------------------------------------------------------------ benches say what is held out
+
+
+def test_a_simulated_dataset_is_benched_with_the_simulators_material_model(data_dir):
+    from pathlib import Path
+
+    from executive.bench import holdout
+    from executive.bench.recorded import load_dataset
+
+    examples = load_dataset(Path(__file__).resolve().parents[1] / "examples")
+    real = load_dataset(data_dir / "substitution")
+    assert examples.simulated and not real.simulated
+    assert holdout.resolve_mode("auto", examples) == holdout.SIM
+    assert holdout.resolve_mode("auto", real) == holdout.HELD_OUT

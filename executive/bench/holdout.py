@@ -29,8 +29,8 @@ from executive.output import Output
 from scorers.actions import ACTIONS
 from scorers.io.datadir import data_root
 
-SHIPPED, HELD_OUT, AUTO = "shipped", "held-out", "auto"
-MATERIAL_MODES = (AUTO, SHIPPED, HELD_OUT)
+SHIPPED, HELD_OUT, AUTO, SIM = "shipped", "held-out", "auto", "sim"
+MATERIAL_MODES = (AUTO, SHIPPED, HELD_OUT, SIM)
 MATERIAL_SOURCES = (
     "training/material.py",
     "training/__init__.py",
@@ -80,9 +80,13 @@ def training_objects(dataset: RecordedDataset, scans) -> dict[str, list[str]]:
 
 
 def resolve_mode(mode: str, dataset: RecordedDataset) -> str:
-    """``auto``: held-out when the training scans hold some of the dataset's spectra."""
+    """``auto``: the simulator's material model for a simulated dataset (it never saw
+    the real objects the simulated SCiO draws), held-out when the training scans hold
+    some of the dataset's spectra, else the shipped model."""
     if mode != AUTO:
         return mode
+    if dataset.simulated:
+        return SIM
     scans = _training_scans()
     return HELD_OUT if scans is not None and training_objects(dataset, scans) else SHIPPED
 

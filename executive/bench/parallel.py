@@ -72,12 +72,17 @@ class WorkerState:
         return np.random.default_rng([self.options.seed, zlib.crc32(bench_set.id.encode())])
 
 
-def load_models(esf_seed: int, material_table: Mapping[bytes, Mapping[str, float]] | None):
-    """The shipped models; phi_mat from held-out models where ``material_table`` has it."""
+def load_models(
+    esf_seed: int,
+    material_table: Mapping[bytes, Mapping[str, float]] | None,
+    material: str = "shipped",
+):
+    """The shipped models (the simulator's material model for ``material="sim"``);
+    phi_mat from held-out models where ``material_table`` has it."""
     from scorers.nets import configure_torch
 
     configure_torch(1)
-    models = ScoringModels.load(esf_seed=esf_seed)
+    models = ScoringModels.load(esf_seed=esf_seed, material="sim" if material == "sim" else "real")
     if material_table:
         from executive.bench.holdout import HeldOutMaterial
 
@@ -178,7 +183,8 @@ def _init_worker(
     material_table: Mapping[bytes, Mapping[str, float]] | None,
 ) -> None:
     global _STATE
-    _STATE = WorkerState(dataset, load_models(options.esf_seed, material_table), options)
+    models = load_models(options.esf_seed, material_table, options.material)
+    _STATE = WorkerState(dataset, models, options)
 
 
 def _evaluate(bench_set: BenchSet) -> dict[str, Any]:

@@ -43,6 +43,8 @@ PREFERRED = (CONSTRUCTION, SUBSTITUTION)
 
 # The labelled-objects layout (../shared/data/substitution).
 LABELLED_CLOUDS, LABELLED_SCIO, ACTION_COLUMN = "clouds", "objects_scio.csv", "Action"
+#: How an export made by the simulated SCiO names itself (``executive.bench.examples``).
+SIMULATED_EXPORT = "Macgyver_Sim"
 LABELLED_ACTIONS = ("cut", "flip", "hit", "poke", "rake", "scoop")
 LABELLED_SETS_PER_ACTION = 6
 LABELLED_SET_SIZE = 10
@@ -102,6 +104,7 @@ class RecordedDataset:
     fingerprint: str
     labels: dict[str, frozenset[str]] = field(default_factory=dict, repr=False)
     warnings: tuple[str, ...] = ()
+    simulated: bool = False  # spectra from the simulated SCiO (examples/)
 
     def sets_of(self, kind: str) -> list[BenchSet]:
         """The sets of one kind, in file order."""
@@ -141,10 +144,12 @@ def load_recorded(root: Path) -> RecordedDataset:
     clouds = {path.stem: path for path in sorted(folder.glob("*.ply"))}
     if not clouds:
         raise InputError(f"{folder}: no NAME.ply clouds")
-    scans = read_scio_csv(scio_path).by_object()
+    export = read_scio_csv(scio_path)
+    scans = export.by_object()
     for name, path in clouds.items():
         if name not in scans:
             raise InputError(f"object '{name}' ({path}) has no scan in {scio_path}")
+    simulated = export.metadata.get("name", "").strip().startswith(SIMULATED_EXPORT)
     capabilities_path = root / "objects.json"
     capabilities = (
         load_capabilities(capabilities_path, objects=clouds) if capabilities_path.exists() else {}
@@ -167,6 +172,7 @@ def load_recorded(root: Path) -> RecordedDataset:
     return RecordedDataset(
         root=root,
         layout=RECORDED,
+        simulated=simulated,
         objects=objects,
         sets=tuple(sets),
         fingerprint=_digest(files, root),

@@ -87,8 +87,10 @@ def add_recorded_arguments(parser: argparse.ArgumentParser, kind: str) -> None:
         "--material",
         choices=holdout.MATERIAL_MODES,
         default=holdout.AUTO,
-        help="phi_mat from the shipped model, or from models trained without the object "
-        "(held-out); auto: held-out when the training scans hold the dataset's spectra",
+        help="phi_mat from the shipped model, from models trained without the object "
+        "(held-out), or from the simulator's material model (sim: trained without the real "
+        "objects the simulated SCiO draws); auto: sim for a simulated dataset (examples/), "
+        "held-out when the training scans hold the dataset's spectra, else shipped",
     )
     parser.add_argument(
         "--material-cache",
