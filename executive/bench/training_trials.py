@@ -174,14 +174,20 @@ def scene_points(out_dir: Path, record: dict[str, Any]) -> dict[str, np.ndarray]
 _MODELS: Any = None
 
 
+def trial_models() -> Any:
+    """The scorers the trials rank with: never the model being trained (ToolWeb shape),
+    and for the simulated SCiO's spectra the simulator's material model."""
+    from scorers.ranking import ScoringModels
+
+    return ScoringModels.load(shape="toolweb", material="sim")
+
+
 def _init_worker() -> None:
     global _MODELS
     from scorers.nets import configure_torch
-    from scorers.ranking import ScoringModels
 
     configure_torch(1)
-    # Never the model being trained; spectra from the simulated SCiO: the sim material model.
-    _MODELS = ScoringModels.load(shape="toolweb", material="sim")
+    _MODELS = trial_models()
 
 
 def _run_one(job: tuple[TrainingScene, Path]) -> dict[str, Any]:

@@ -100,13 +100,12 @@ def test_one_training_scene_is_tried_in_the_simulator(tmp_path):
 def test_a_training_scene_of_the_shipped_model_is_reproduced(tmp_path):
     """The shipped sim shape model's card fingerprints every training scene; rerunning
     one gives the same trials and the same physical outcomes."""
-    from scorers.ranking import ScoringModels
     from scorers.sim_shape import SimShapeModel
 
     scenes = SimShapeModel.load().card["data"]["scenes"]
     spec = tt.TrainingScene("squeegee", tt.FIRST_SEED + 9, objects=10, substitute=True)
     assert spec.key in scenes, sorted(scenes)[:5]
-    models = ScoringModels.load(shape="toolweb")
+    models = tt.trial_models()
     record = tt.run_training_scene(spec, models=models, out_dir=tmp_path)
     print(len(record["trials"]), "trials;", tt.scene_digest(record), "vs", scenes[spec.key])
     assert tt.scene_digest(record) == scenes[spec.key]
