@@ -47,19 +47,11 @@ from drivers.zenoh_common.codec import (
 from drivers.zenoh_common.node import DeviceNode
 from drivers.zenoh_common.session import ZenohOptions, open_session
 from tests import ports
+from tests.hil.test_sigterm import wait_until
 
 pytestmark = pytest.mark.timeout(60)
 
 ROBOT = "safety"
-
-
-def wait_until(condition: Callable[[], bool], *, within: float, what: str) -> float:
-    """Seconds until ``condition()`` held (fails after ``within``: a bound, not a guess)."""
-    started = time.monotonic()
-    while not condition():
-        assert time.monotonic() - started < within, f"{what}: not reached within {within} s"
-        time.sleep(0.002)
-    return time.monotonic() - started
 
 
 def settle(job: Job, *, within: float) -> float:
