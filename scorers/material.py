@@ -232,28 +232,32 @@ class MaterialModel:
         values = validate_spectra(spectra, what=what)
         return torch.as_tensor(self.preprocessor.transform(values))
 
+    def _distribution(self, spectra: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+        """Each scan's class distribution (n, len(classes)), pulled toward the prior
+        (uniform over the five materials) by its prior weight (n,): one ensemble pass."""
+        x = self._inputs(spectra, what).numpy()
+        probs = np.mean([predict_proba(c, x) for c in self.classifiers], axis=0)
+        if self.familiarity is None:
+            return probs, np.zeros(len(x))
+        weight = self.familiarity.prior_weight(x)
+        prior = np.array([1.0 / len(MATERIALS) if c in MATERIALS else 0.0 for c in self.classes])
+        return (1.0 - weight[:, None]) * probs + weight[:, None] * prior[None, :], weight
+
     def prior_weight(self, spectra: np.ndarray, *, what: str = "spectra") -> np.ndarray:
         """(n,) in [0, 1]: how much each scan is scored by the prior (0 if no familiarity)."""
-        x = self._inputs(spectra, what).numpy()
-        if self.familiarity is None:
-            return np.zeros(len(x))
-        return self.familiarity.prior_weight(x)
+        return self._distribution(spectra, what)[1]
 
     def class_probabilities(self, spectra: np.ndarray, *, what: str = "spectra") -> np.ndarray:
         """(n, len(classes)): the ensemble's mean distribution, pulled toward the prior
         (uniform over the five materials) as far as the scan is unfamiliar."""
-        x = self._inputs(spectra, what).numpy()
-        probs = np.mean([predict_proba(c, x) for c in self.classifiers], axis=0)
-        if self.familiarity is None:
-            return probs
-        weight = self.familiarity.prior_weight(x)[:, None]
-        prior = np.array([1.0 / len(MATERIALS) if c in MATERIALS else 0.0 for c in self.classes])
-        return (1.0 - weight) * probs + weight * prior[None, :]
+        return self._distribution(spectra, what)[0]
 
     def classify(self, spectra: np.ndarray, *, what: str = "spectra") -> np.ndarray:
         """Material class probabilities (n, 5) in ``MATERIALS`` order (renormalised
         without "other")."""
-        probs = self.class_probabilities(spectra, what=what)
+        return self._five(self.class_probabilities(spectra, what=what))
+
+    def _five(self, probs: np.ndarray) -> np.ndarray:
         five = probs[:, [self.classes.index(m) for m in MATERIALS]]
         return five / np.maximum(five.sum(axis=1, keepdims=True), 1e-12)
 
@@ -323,11 +327,18 @@ class MaterialModel:
         names = list(scans)
         stacked, groups = _stack_objects([scans[name] for name in names], names)
         count = len(names)
-        probabilities = _group_mean(self.classify(stacked), groups, count)
-        full = _group_mean(self.class_probabilities(stacked), groups, count)
-        phi = {a: _group_mean(v, groups, count) for a, v in self.phi_mat_all(stacked).items()}
-        pierce = _group_mean(self.pierceability(stacked), groups, count)
-        prior = _group_mean(self.prior_weight(stacked), groups, count)
+        scan_probs, scan_weight = self._distribution(stacked, "spectra")
+        probabilities = _group_mean(self._five(scan_probs), groups, count)
+        full = _group_mean(scan_probs, groups, count)
+        if self.phi_mode == "expected":  # from the same pass, not one per action
+            per_scan = {
+                a: scan_probs @ self._class_vector(self.action_materials[a]) for a in ACTIONS
+            }
+        else:
+            per_scan = self.phi_mat_all(stacked)
+        phi = {a: _group_mean(v, groups, count) for a, v in per_scan.items()}
+        pierce = _group_mean(scan_probs @ self._class_vector(PIERCEABLE_MATERIALS), groups, count)
+        prior = _group_mean(scan_weight, groups, count)
         other = full[:, self.classes.index(OTHER)] if OTHER in self.classes else np.zeros(count)
         result = {}
         for index, name in enumerate(names):

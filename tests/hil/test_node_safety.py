@@ -19,7 +19,6 @@ import json
 import math
 import os
 import signal
-import subprocess
 import sys
 import textwrap
 import threading
@@ -47,7 +46,7 @@ from drivers.zenoh_common.codec import (
 from drivers.zenoh_common.node import DeviceNode
 from drivers.zenoh_common.session import ZenohOptions, open_session
 from tests import ports
-from tests.hil.test_sigterm import wait_until
+from tests.hil.test_sigterm import Child, wait_until
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -333,40 +332,6 @@ _EXECUTIVE = textwrap.dedent(
 )
 
 
-class Child:
-    """An executive in a child process; its printed lines arrive on a queue."""
-
-    def __init__(self, endpoint: str) -> None:
-        self.process = subprocess.Popen(
-            [sys.executable, "-c", _EXECUTIVE, endpoint, ROBOT],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        self.lines: list[str] = []
-        self._seen = threading.Condition()
-        threading.Thread(target=self._pump, daemon=True).start()
-
-    def _pump(self) -> None:
-        assert self.process.stdout is not None
-        for line in self.process.stdout:
-            with self._seen:
-                self.lines.append(line.rstrip("\n"))
-                self._seen.notify_all()
-
-    def wait_for(self, text: str, *, within: float) -> None:
-        with self._seen:
-            # A substring: a line the child printed may share a line with another one.
-            seen = lambda: any(text in line for line in self.lines)  # noqa: E731
-            if not self._seen.wait_for(seen, timeout=within):
-                pytest.fail(f"the executive never printed {text!r}: {self.lines}")
-
-    def kill(self) -> None:
-        if self.process.poll() is None:
-            self.process.kill()
-        self.process.wait(timeout=10)
-
-
 @pytest.mark.parametrize("fault", ["SIGKILL", "SIGSTOP"])
 def test_the_node_stops_the_arm_when_its_executive_dies_or_freezes(
     sessions: Sessions, fault: str
@@ -378,7 +343,7 @@ def test_the_node_stops_the_arm_when_its_executive_dies_or_freezes(
     mock.script.add("pick", key="mug", seconds=30.0)
     node = DeviceNode(sessions.node, mock, robot=ROBOT, deadman_timeout=0.5).start()
     sessions.closers.append(node.close)
-    child = Child(sessions.endpoint)
+    child = Child([sys.executable, "-c", _EXECUTIVE, sessions.endpoint, ROBOT])
     sessions.closers.append(child.kill)
     child.wait_for("picked stick", within=30)  # heartbeats kept the lease alive meanwhile
     child.wait_for("picking mug", within=10)
@@ -401,7 +366,6 @@ def test_a_second_run_on_a_leased_arm_exits_3_and_the_first_goes_on(tmp_path) ->
     """Two ``executive run --backend hardware`` on one robot: the second is refused at
     connect (exit 3, lease_held) while the first is mid-pick; the first is untouched.
     Before the fix both drove the arm (the second ran on into its own pick)."""
-    from tests.hil.test_sigterm import Child as RunChild
     from tests.hil.test_sigterm import run_command, run_until_its_pick, served_scene
 
     arm = MockArm()
@@ -410,7 +374,7 @@ def test_a_second_run_on_a_leased_arm_exits_3_and_the_first_goes_on(tmp_path) ->
         first = run_until_its_pick(arm, endpoint, tmp_path / "first.jsonl")
         second = None
         try:
-            second = RunChild(run_command(endpoint, tmp_path / "second.jsonl"))
+            second = Child(run_command(endpoint, tmp_path / "second.jsonl"))
             code, stderr = second.finish(within=100)
             print(f"second run: exit {code}: {stderr.strip().splitlines()[-1]}")
             assert code == 3, stderr[-3000:]
