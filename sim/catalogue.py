@@ -1,6 +1,6 @@
 """The object catalogue: household objects declared as data in ``sim/objects.toml``.
 
-Each entry names a procedural *kind* (how ``sim.bodies`` builds it from primitives), its
+Each entry names a procedural *kind* (how ``sim.builders`` builds it from primitives), its
 dimensions, its material, the capabilities a real object of that kind has (pliers and tongs
 grasp, screwdrivers pierce, some objects carry magnets) and role hints used by the scene
 generator. Nothing here touches pybullet; ``sim.bodies`` turns a spec into a body.

@@ -24,8 +24,9 @@ except ModuleNotFoundError:  # Python 3.10: the same parser, as a package
     import tomli as tomllib
 
 from scorers.errors import ConfigError, InputError
-from sim.bodies import Geometry, SimObject, build_geometry
+from sim.bodies import SimObject
 from sim.catalogue import ObjectSpec, default_catalogue
+from sim.geometry import Geometry, build_geometry
 from sim.materials import material
 from sim.world import TABLE_EXTENT, TABLE_HEIGHT, World, yaw_quaternion
 

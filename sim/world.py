@@ -22,9 +22,10 @@ import pybullet_data
 from scipy.spatial.transform import Rotation
 
 from scorers.errors import ConfigError
-from sim.bodies import Geometry, SimObject, build_geometry, create_body
+from sim.bodies import SimObject, create_body
 from sim.camera import Camera
 from sim.catalogue import ObjectSpec, object_spec
+from sim.geometry import Geometry, build_geometry
 from sim.materials import material
 
 TABLE_HEIGHT = 0.62

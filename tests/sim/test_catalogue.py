@@ -11,8 +11,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from scorers.errors import ConfigError
-from sim.bodies import MAX_PIECES, build_geometry
+from sim.builders import MAX_PIECES
 from sim.catalogue import default_catalogue, load_catalogue
+from sim.geometry import build_geometry
 from sim.materials import MATERIAL_NAMES, default_materials
 from sim.world import World
 

@@ -93,7 +93,7 @@ def test_generated_scene_is_sound(action):
 
 def test_layouts_never_overlap_over_many_seeds():
     """Footprint geometry checked without pybullet over many seeds (fast)."""
-    from sim.bodies import build_geometry
+    from sim.geometry import build_geometry
     from sim.scenes import Footprints, approach_corridor, footprints_allowed
 
     for action in ACTIONS:
