@@ -36,6 +36,7 @@ from scorers.esf import esf
 from scorers.io.datadir import require_data
 from scorers.io.ply import read_points
 from scorers.io.scio import read_scio_csv
+from scorers.metrics import auc
 from scorers.parts import (
     PROCEDURAL_KINDS,
     method_agreement,
@@ -44,7 +45,7 @@ from scorers.parts import (
     split_tool,
 )
 from scorers.shape import PART_TYPES, JointShapeModel, PartShapeModel, compose
-from scorers.training.shape import auc, small_action_cross_validation
+from scorers.training.shape import small_action_cross_validation
 
 SPOT_CHECKS = 12
 

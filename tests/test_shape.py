@@ -10,6 +10,7 @@ from scorers.actions import ACTIONS
 from scorers.errors import InputError
 from scorers.esf import esf
 from scorers.io.ply import read_points
+from scorers.metrics import auc
 from scorers.parts import procedural_tool, split_tool
 from scorers.shape import (
     JointShapeModel,
@@ -19,13 +20,8 @@ from scorers.shape import (
     compose,
     validate_esf,
 )
-from scorers.training.shape import (
-    auc,
-    augment_cloud,
-    hidden_point_removal,
-    train_joint,
-    train_parts,
-)
+from scorers.training.cloud_augmentation import augment_cloud, hidden_point_removal
+from scorers.training.shape import train_joint, train_parts
 
 # Held-out tools per action used here (of the card's held-out list), to keep ESF quick.
 PER_ACTION = 6

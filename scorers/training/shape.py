@@ -1,26 +1,27 @@
 """Training the shape scorers on the ToolWeb clouds (``toolweb/<action>/<name>.ply``).
 
-Pipeline of :func:`train_shape`:
+Pipeline of :func:`train_shape`, one module per step:
 
-1. Hold out clouds: per action a seeded 20 % of its distinct clouds (at least 2) is
-   the test set, listed in the model cards. ToolWeb files 14 clouds twice (6 of them
-   under both poke and rake): identical clouds go to the same side, and a cloud filed
-   under two actions is a positive for both. Nothing held out (nor any augmentation
-   of it) is trained on.
-2. Augment the training clouds (:func:`augment_cloud`): every one gets at least
-   :data:`MIN_AUGMENTED_VIEWS` new views, the small actions more (screw 8 clouds,
-   squeegee 7: 10 and 12 new views per training cloud), for about
-   :data:`VIEWS_PER_ACTION` clouds per action. Every action is augmented the same
-   way, so "looks augmented" cannot become a class cue.
-3. Features: ESF (``scorers.esf.esf``, the run-time descriptor) of every view and of
-   its head and handle (``scorers.parts.split_tool``; confident splits only), cached
-   under :func:`cache_dir`, computed in two worker processes.
-4. Joint phi'_shape: one dual network per action (positives: the action's clouds,
-   negatives: the other actions'), E = mean f(x) over the positives.
-5. Independent phi_shape: one classifier per action part and one for ``handle``
-   (positives: heads of the action's tools / all handles; negatives: the rest).
-6. Validation on the held-out originals: per-action AUC and accuracy (threshold 0.5),
-   per-part AUC; a canonical tool per action; model cards.
+1. Hold out clouds (``scorers.training.toolweb``): per action a seeded 20 % of its
+   distinct clouds (at least 2) is the test set, listed in the model cards; identical
+   clouds go to the same side. Nothing held out (nor any augmentation of it) is
+   trained on.
+2. Augment the training clouds (``scorers.training.cloud_augmentation``): new partial
+   views, scaling, point dropout and noise, for about the same number of clouds per
+   action.
+3. Features (``scorers.training.shape_features``): ESF of every view and of its head
+   and handle, cached on disk, computed in two worker processes.
+4. Joint phi'_shape (:func:`train_joint`): one dual network per action (positives: the
+   action's clouds, negatives: the other actions'), E = mean f(x) over the positives.
+5. Independent phi_shape (:func:`train_parts`): one classifier per action part and one
+   for ``handle`` (positives: heads of the action's tools / all handles; negatives:
+   the rest).
+6. Validation on the held-out originals (``scorers.training.shape_evaluation``):
+   per-action AUC and accuracy (threshold 0.5), per-part AUC; a canonical tool per
+   action (:func:`canonical_tools`); model cards.
+
+:func:`small_action_cross_validation` retrains the networks of the actions with few
+tools, one left-out cloud at a time (a bench figure, not training).
 
 Torch runs with one intra-op thread meanwhile (restored afterwards): for networks this
 small a second thread on two busy shared cores made an epoch 5x slower.
@@ -29,26 +30,17 @@ small a second thread on two busy shared cores made an epoch 5x slower.
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 import time
 import zlib
-from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.spatial import ConvexHull, QhullError
 from scipy.special import expit
 
 from scorers import modelio
 from scorers.actions import ACTIONS
-from scorers.errors import InputError
-from scorers.esf import esf
 from scorers.io.ply import read_points
-from scorers.metrics import auc  # noqa: F401 (re-exported for older imports)
 from scorers.nets import (
     DualNetwork,
     MLPClassifier,
@@ -58,17 +50,9 @@ from scorers.nets import (
     train_classifier,
     train_dual,
 )
-from scorers.parts import (
-    MIN_POINTS,
-    PROCEDURAL_KINDS,
-    method_agreement,
-    principal_frame,
-    procedural_tool,
-    split_tool,
-)
+from scorers.parts import principal_frame, split_tool
 from scorers.shape import (
     CANONICAL_FILE,
-    ESF_SIZE,
     HANDLE,
     JOINT_NAME,
     PART_TYPES,
@@ -76,21 +60,35 @@ from scorers.shape import (
     FeatureScaler,
 )
 from scorers.training import sha256_file
+from scorers.training.cloud_augmentation import augmented_views, views_per_file
+from scorers.training.shape_evaluation import (
+    evaluate_joint,
+    evaluate_parts,
+    joint_scores,
+    part_label_quality,
+    procedural_label_accuracy,
+)
+from scorers.training.shape_features import (
+    RECIPE_VERSION,
+    Progress,
+    ToolFeatures,
+    part_rows,
+    positives,
+    tool_features,
+    whole_rows,
+)
+from scorers.training.toolweb import (
+    TEST_FRACTION,
+    Tool,
+    holdout_split,
+    list_tools,
+    unique_clouds,
+    unique_parts,
+)
 
-Progress = Callable[..., Iterable]
-
-#: Bump when augmentation or feature extraction changes, to invalidate the cache.
-RECIPE_VERSION = 4
-TEST_FRACTION = 0.2
-MIN_TEST_TOOLS = 2
-VIEWS_PER_ACTION = 64
-MIN_AUGMENTED_VIEWS = 2
-SPARSE_POINTS = 150
-SPARSE_PART_POINTS = 50
 CANONICAL_POINTS = 512
 #: The canonical tools are stored at this length (m) along their principal axis.
 CANONICAL_LENGTH_M = 0.30
-WORKERS = 2
 
 JOINT_HYPER = {
     "hidden": [100, 100],
@@ -115,331 +113,6 @@ PART_HYPER = {
 }
 
 
-@dataclass(frozen=True)
-class Tool:
-    """One ToolWeb cloud: its file relative to ``toolweb/`` and the action it is filed under.
-
-    ``content`` is the file's sha256 and ``affords`` every action under which the same
-    cloud is filed: ToolWeb holds 14 clouds twice, 6 of them under two actions (poke
-    and rake), so such a cloud is a positive for both and never a negative for either.
-    """
-
-    file: str
-    action: str
-    path: Path
-    content: str
-    affords: frozenset[str]
-
-
-def list_tools(data_root: Path) -> list[Tool]:
-    """Every ``toolweb/<action>/*.ply`` for the known actions, sorted by action and file."""
-    root = Path(data_root) / "toolweb"
-    if not root.is_dir():
-        raise InputError(f"{root}: ToolWeb folder not found (is --data the data folder?)")
-    found = []
-    for action in ACTIONS:
-        paths = sorted((root / action).glob("*.ply"))
-        if not paths:
-            raise InputError(f"{root / action}: no .ply clouds for action {action!r}")
-        found += [(action, path, sha256_file(path)) for path in paths]
-    affords: dict[str, set[str]] = {}
-    for action, _, content in found:
-        affords.setdefault(content, set()).add(action)
-    return [
-        Tool(f"{action}/{path.name}", action, path, content, frozenset(affords[content]))
-        for action, path, content in found
-    ]
-
-
-def primary_action(tool: Tool) -> str:
-    """The first of ACTIONS the cloud affords (groups duplicates for the split)."""
-    return next(action for action in ACTIONS if action in tool.affords)
-
-
-def holdout_split(tools: list[Tool], seed: int) -> tuple[list[Tool], list[Tool]]:
-    """Hold out a seeded TEST_FRACTION (at least MIN_TEST_TOOLS) of each action's clouds.
-
-    Identical clouds are held out together (by content), so no test cloud is trained on.
-    """
-    rng = np.random.default_rng([seed, 7])
-    held: set[str] = set()
-    for action in ACTIONS:
-        contents = list(dict.fromkeys(t.content for t in tools if primary_action(t) == action))
-        count = max(MIN_TEST_TOOLS, int(round(TEST_FRACTION * len(contents))))
-        held |= {contents[i] for i in rng.choice(len(contents), size=count, replace=False)}
-    train = [t for t in tools if t.content not in held]
-    test = [t for t in tools if t.content in held]
-    return train, test
-
-
-def unique_clouds(tools: list[Tool]) -> list[Tool]:
-    """One tool per distinct cloud (the first filed), for whole-cloud features."""
-    seen: dict[str, Tool] = {}
-    for tool in tools:
-        seen.setdefault(tool.content, tool)
-    return list(seen.values())
-
-
-def unique_parts(tools: list[Tool]) -> list[Tool]:
-    """One tool per distinct (cloud, action): parts depend on the action (head side)."""
-    seen: dict[tuple[str, str], Tool] = {}
-    for tool in tools:
-        seen.setdefault((tool.content, tool.action), tool)
-    return list(seen.values())
-
-
-def augmented_views(train: list[Tool]) -> dict[str, int]:
-    """New views per training cloud of each action, for about VIEWS_PER_ACTION clouds."""
-    counts = {}
-    for action in ACTIONS:
-        clouds = sum(action in tool.affords for tool in unique_clouds(train))
-        counts[action] = max(MIN_AUGMENTED_VIEWS, int(np.ceil(VIEWS_PER_ACTION / clouds)) - 1)
-    return counts
-
-
-# -- augmentation -------------------------------------------------------------------
-
-
-def hidden_point_removal(points: np.ndarray, viewpoint: np.ndarray, exponent: float) -> np.ndarray:
-    """Indices of the points visible from ``viewpoint`` (Katz, Tal & Basri 2007).
-
-    Spherical flipping about the viewpoint with radius 10**exponent times the farthest
-    point's distance, then the convex hull: the points on the hull are visible.
-    """
-    relative = points - viewpoint
-    norms = np.maximum(np.linalg.norm(relative, axis=1), 1e-12)
-    radius = norms.max() * 10.0**exponent
-    flipped = relative + 2.0 * (radius - norms)[:, None] * relative / norms[:, None]
-    hull = ConvexHull(np.vstack([flipped, np.zeros((1, 3))]))
-    return hull.vertices[hull.vertices < len(points)]
-
-
-def _new_view(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """A partial view: hidden-point removal from a random viewpoint, or a side trim.
-
-    The trim removes a slab of 5-20 % of the points on one side, cut by a plane
-    parallel to the principal axis, so head and handle both survive.
-    """
-    centroid, axes = principal_frame(points)
-    diameter = float(np.linalg.norm(np.ptp(points, axis=0)))
-    if rng.random() < 0.5:
-        direction = rng.normal(size=3)
-        direction /= np.linalg.norm(direction)
-        try:
-            visible = hidden_point_removal(
-                points, centroid + 2.0 * diameter * direction, rng.uniform(1.5, 3.0)
-            )
-        except QhullError:
-            visible = np.arange(len(points))
-        if len(visible) >= max(MIN_POINTS * 2, 0.4 * len(points)):
-            return points[np.sort(visible)]
-    angle = rng.uniform(0.0, 2.0 * np.pi)
-    normal = np.cos(angle) * axes[1] + np.sin(angle) * axes[2]
-    height = (points - centroid) @ normal
-    return points[height <= np.quantile(height, 1.0 - rng.uniform(0.05, 0.20))]
-
-
-def _dropout_count(count: int, rng: np.random.Generator) -> int:
-    """How many points a view keeps: mild (50-90 %) or down to a sparse scan.
-
-    Real clouds range from about 100 to 10,000 points (the substitution objects from
-    109 to 10,852; ToolWeb from under 500 to 8192), and ESF of a sparse cloud differs
-    from a dense one's, so half the views are thinned to a log-uniform 150..N points.
-    """
-    if rng.random() < 0.5 or count <= SPARSE_POINTS:
-        return max(min(count, 60), int(rng.uniform(0.5, 0.9) * count))
-    return int(np.exp(rng.uniform(np.log(SPARSE_POINTS), np.log(count))))
-
-
-def augment_cloud(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """A new cloud of the same tool: new partial view, scaling, point dropout, noise.
-
-    - new view (:func:`_new_view`);
-    - non-uniform scaling: each principal axis by a factor in [0.85, 1.18] (log-uniform);
-    - point dropout (:func:`_dropout_count`);
-    - Gaussian noise of 0.4 % of the cloud's diameter (a quarter of an ESF voxel).
-    """
-    view = _new_view(points, rng)
-    centroid, axes = principal_frame(view)
-    factors = np.exp(rng.uniform(-0.16, 0.16, size=3))
-    scaled = ((view - centroid) @ axes.T * factors) @ axes + centroid
-    keep = _dropout_count(len(scaled), rng)
-    kept = scaled[np.sort(rng.choice(len(scaled), size=keep, replace=False))]
-    diameter = float(np.linalg.norm(np.ptp(kept, axis=0)))
-    return kept + rng.normal(scale=0.004 * diameter, size=kept.shape)
-
-
-# -- features -----------------------------------------------------------------------
-
-
-def cache_dir() -> Path:
-    """Where computed ESF features are cached: $MACGYVER_CACHE/shape or the temp dir."""
-    base = os.environ.get("MACGYVER_CACHE")
-    root = Path(base) if base else Path(tempfile.gettempdir()) / "macgyver-cache"
-    return root / "shape"
-
-
-@dataclass(frozen=True)
-class ToolFeatures:
-    """ESF of a tool's views (row 0: the original cloud) and of their parts.
-
-    ``head`` and ``handle`` rows are NaN where the view's split was not confident.
-    """
-
-    whole: np.ndarray
-    head: np.ndarray
-    handle: np.ndarray
-    contrast: np.ndarray
-
-
-def _view_rng(seed: int, file: str, view: int) -> np.random.Generator:
-    return np.random.default_rng([seed, zlib.crc32(file.encode()), view, RECIPE_VERSION])
-
-
-def _thinned_part(part: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
-    """With probability 0.5, the part thinned to a log-uniform SPARSE_PART_POINTS..N points.
-
-    A part has a fraction of its tool's points, so parts of sparse scans are very
-    sparse (a 284-point squeegee's blade: 115 points); ESF of such a part differs
-    from a dense part's, and the part classifiers must have seen both.
-    """
-    if rng is None or rng.random() < 0.5 or len(part) <= SPARSE_PART_POINTS:
-        return part
-    count = int(np.exp(rng.uniform(np.log(SPARSE_PART_POINTS), np.log(len(part)))))
-    return part[np.sort(rng.choice(len(part), size=count, replace=False))]
-
-
-def _part_features(
-    points: np.ndarray, action: str, esf_seed: int, rng: np.random.Generator | None
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """ESF of the head and of the handle of a view (NaN rows for an unsure split)."""
-    nan = np.full(ESF_SIZE, np.nan)
-    try:
-        split = split_tool(points, action)
-    except InputError:
-        return nan, nan, 0.0
-    head, handle = split.head_points(points), split.handle_points(points)
-    if not split.confident or min(len(head), len(handle)) < MIN_POINTS:
-        return nan, nan, split.contrast
-    head, handle = _thinned_part(head, rng), _thinned_part(handle, rng)
-    try:
-        return esf(head, seed=esf_seed), esf(handle, seed=esf_seed + 1), split.contrast
-    except InputError:  # a degenerate (collinear) part
-        return nan, nan, split.contrast
-
-
-def compute_tool_features(path: str, file: str, action: str, views: int, seed: int) -> dict:
-    """ESF of the original cloud and ``views - 1`` augmented views, with their parts."""
-    points = read_points(path)
-    whole, head, handle, contrast = [], [], [], []
-    for view in range(views):
-        rng = _view_rng(seed, file, view)
-        cloud = points if view == 0 else augment_cloud(points, rng)
-        esf_seed = 0 if view == 0 else int(rng.integers(2**31 - 2))
-        whole.append(esf(cloud, seed=esf_seed))
-        h, g, c = _part_features(cloud, action, esf_seed, None if view == 0 else rng)
-        head.append(h)
-        handle.append(g)
-        contrast.append(c)
-    return {
-        "whole": np.stack(whole),
-        "head": np.stack(head),
-        "handle": np.stack(handle),
-        "contrast": np.array(contrast),
-    }
-
-
-def _job(arguments: tuple) -> dict:
-    return compute_tool_features(*arguments)
-
-
-def _feature_key(tool: Tool) -> str:
-    return f"{tool.content}:{tool.action}"
-
-
-def tool_features(
-    tools: list[Tool],
-    views: dict[str, int],
-    seed: int,
-    *,
-    cache: Path | None = None,
-    progress: Progress | None = None,
-    workers: int = WORKERS,
-) -> dict[str, ToolFeatures]:
-    """Features of ``views[file]`` views of each distinct (cloud, action), cached.
-
-    Returns them keyed by every tool's file (duplicates share one entry).
-    """
-    cache = cache if cache is not None else cache_dir()
-    cache.mkdir(parents=True, exist_ok=True)
-    computed: dict[str, dict] = {}
-    missing: list[tuple[Tool, Path]] = []
-    for tool in unique_parts(tools):
-        key = hashlib.sha256(f"{_feature_key(tool)}:{seed}:{RECIPE_VERSION}".encode())
-        file = cache / f"{key.hexdigest()[:24]}_{views[tool.file]}.npz"
-        if file.is_file():
-            with np.load(file) as data:
-                computed[_feature_key(tool)] = {name: data[name] for name in data.files}
-        else:
-            missing.append((tool, file))
-    jobs = [(str(t.path), _feature_key(t), t.action, views[t.file], seed) for t, _ in missing]
-    if jobs:
-        results: Iterable[dict]
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            results = pool.map(_job, jobs, chunksize=4)
-            if progress is not None:
-                results = progress(results, total=len(jobs), label="ESF of ToolWeb clouds")
-            for (tool, file), result in zip(missing, results, strict=True):
-                _save_npz(file, result)
-                computed[_feature_key(tool)] = result
-    return {tool.file: ToolFeatures(**computed[_feature_key(tool)]) for tool in tools}
-
-
-def _save_npz(file: Path, arrays: dict) -> None:
-    # Write then rename, so an interrupted run never leaves a truncated cache entry.
-    partial = file.with_suffix(".partial.npz")
-    np.savez(partial, **arrays)
-    partial.replace(file)
-
-
-# -- training -----------------------------------------------------------------------
-
-
-def _whole_rows(
-    tools: list[Tool], features: dict[str, ToolFeatures], originals_only: bool
-) -> tuple[np.ndarray, list[frozenset[str]]]:
-    """Whole-cloud ESF rows of each distinct cloud and the actions each row affords."""
-    rows, affords = [], []
-    for tool in unique_clouds(tools):
-        block = features[tool.file].whole
-        block = block[:1] if originals_only else block
-        rows.append(block)
-        affords += [tool.affords] * len(block)
-    return np.concatenate(rows), affords
-
-
-def _positives(affords: list[frozenset[str]], action: str) -> np.ndarray:
-    return np.array([action in labels for labels in affords])
-
-
-def _part_block(
-    tools: list[Tool], features: dict[str, ToolFeatures], part: str, originals_only: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    rows, actions = [], []
-    for tool in unique_parts(tools):
-        block = getattr(features[tool.file], part)
-        block = block[:1] if originals_only else block
-        block = block[np.isfinite(block).all(axis=1)]
-        rows.append(block)
-        actions += [tool.action] * len(block)
-    return np.concatenate(rows), np.array(actions)
-
-
-def _finite_or_none(value: float) -> float | None:
-    """Cards are strict JSON: an undefined metric (no test positives) is null."""
-    return value if np.isfinite(value) else None
-
-
 def train_joint(
     x: np.ndarray,
     affords: list[frozenset[str]],
@@ -462,7 +135,7 @@ def train_joint(
             x.shape[1], h["hidden"], h["embed_dim"], activation=h["activation"],
             dropout=h["dropout"], distance=h["distance"],
         )  # fmt: skip
-        positive = _positives(affords, action)
+        positive = positives(affords, action)
         train_dual(
             network, x, positive, epochs=h["epochs"], pairs_per_epoch=h["pairs_per_epoch"],
             batch_size=h["batch_size"], lr=h["lr"], weight_decay=h["weight_decay"],
@@ -504,90 +177,6 @@ def train_parts(
         )  # fmt: skip
         classifiers[part] = modelio.round_like_storage(classifier)
     return classifiers
-
-
-def _part_rows(
-    tools: list[Tool], features: dict[str, ToolFeatures], originals_only: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    heads, head_actions = _part_block(tools, features, "head", originals_only)
-    handles, _ = _part_block(tools, features, "handle", originals_only)
-    x = np.concatenate([heads, handles])
-    labels = np.concatenate([head_actions, np.full(len(handles), HANDLE)])
-    return x, labels
-
-
-@torch.no_grad()
-def _joint_scores(networks, embeddings, x: np.ndarray, action: str) -> np.ndarray:
-    network = networks[action]
-    network.eval()
-    anchor = torch.as_tensor(embeddings[action])
-    return expit(network.anchor_logits(anchor, torch.from_numpy(x)).double().numpy())
-
-
-def evaluate_joint(networks, embeddings, x: np.ndarray, affords: list[frozenset[str]]) -> dict:
-    """Per action: AUC, accuracy at 0.5, mean score of positives and of negatives."""
-    metrics = {}
-    for action in ACTIONS:
-        scores = _joint_scores(networks, embeddings, x, action)
-        positive = _positives(affords, action)
-        metrics[action] = {
-            "auc": _finite_or_none(auc(scores, positive)),
-            "accuracy": float(((scores >= 0.5) == positive).mean()),
-            "mean_positive": float(scores[positive].mean()),
-            "mean_negative": float(scores[~positive].mean()),
-            "test_positives": int(positive.sum()),
-            "test_negatives": int((~positive).sum()),
-        }
-    return metrics
-
-
-def evaluate_parts(classifiers, x: np.ndarray, labels: np.ndarray) -> dict:
-    """Per part type: AUC and accuracy at 0.5 on held-out parts."""
-    metrics = {}
-    for part in PART_TYPES:
-        with torch.no_grad():
-            logits = classifiers[part](torch.from_numpy(x)).double().numpy()
-        scores = expit(logits)
-        positive = labels == part
-        metrics[part] = {
-            "auc": _finite_or_none(auc(scores, positive)),
-            "accuracy": float(((scores >= 0.5) == positive).mean()),
-            "test_positives": int(positive.sum()),
-            "test_negatives": int((~positive).sum()),
-        }
-    return metrics
-
-
-def part_label_quality(tools: list[Tool]) -> dict:
-    """Per action: share of confident splits and step/steepest point-wise agreement."""
-    quality = {}
-    for action in ACTIONS:
-        contrasts, agreements = [], []
-        for tool in (t for t in unique_parts(tools) if t.action == action):
-            points = read_points(tool.path)
-            contrasts.append(split_tool(points, action).contrast)
-            agreements.append(method_agreement(points, action))
-        contrasts_arr = np.array(contrasts)
-        quality[action] = {
-            "tools": len(contrasts),
-            "confident_fraction": float((contrasts_arr >= 1.3).mean()),
-            "median_contrast": float(np.median(contrasts_arr)),
-            "method_agreement": float(np.mean(agreements)),
-        }
-    return quality
-
-
-def procedural_label_accuracy(seed: int, per_kind: int = 20) -> dict:
-    """Share of points the split labels right on generated tools with known parts."""
-    rng = np.random.default_rng([seed, 11])
-    accuracy = {}
-    for kind, action in PROCEDURAL_KINDS.items():
-        right = []
-        for _ in range(per_kind):
-            points, truth = procedural_tool(kind, rng)
-            right.append(float((split_tool(points, action).head == truth).mean()))
-        accuracy[kind] = {"mean": float(np.mean(right)), "min": float(np.min(right))}
-    return accuracy
 
 
 def canonical_tools(
@@ -643,19 +232,19 @@ def _train_shape(
     tools = list_tools(data_root)
     train, test = holdout_split(tools, seed)
     per_action = augmented_views(train)
-    features = tool_features(tools, _views(train, test), seed, progress=progress)
+    features = tool_features(tools, views_per_file(train, test), seed, progress=progress)
     esf_seconds = time.monotonic() - started
 
-    x_train, a_train = _whole_rows(train, features, originals_only=False)
+    x_train, a_train = whole_rows(train, features, originals_only=False)
     scaler = FeatureScaler.fit(x_train).rounded()
     networks, embeddings = train_joint(scaler.transform(x_train), a_train, seed, progress)
-    x_test, a_test = _whole_rows(test, features, originals_only=True)
+    x_test, a_test = whole_rows(test, features, originals_only=True)
     joint_metrics = evaluate_joint(networks, embeddings, scaler.transform(x_test), a_test)
 
-    p_train, l_train = _part_rows(train, features, originals_only=False)
+    p_train, l_train = part_rows(train, features, originals_only=False)
     part_scaler = FeatureScaler.fit(p_train).rounded()
     classifiers = train_parts(part_scaler.transform(p_train), l_train, seed, progress)
-    p_test, l_test = _part_rows(test, features, originals_only=True)
+    p_test, l_test = part_rows(test, features, originals_only=True)
     part_metrics = evaluate_parts(classifiers, part_scaler.transform(p_test), l_test)
 
     canonical, sources = canonical_tools(train, features, networks, embeddings, scaler, seed)
@@ -705,14 +294,6 @@ def _train_shape(
     return {"joint": written_joint, "parts": written_parts}
 
 
-def _views(train: list[Tool], test: list[Tool]) -> dict[str, int]:
-    """Views per file: the original plus the augmentations, none for held-out clouds."""
-    per_action = augmented_views(train)
-    views = {t.file: 1 + max(per_action[a] for a in t.affords) for t in train}
-    views.update({t.file: 1 for t in test})
-    return views
-
-
 def small_action_cross_validation(
     data_root: Path,
     seed: int = 0,
@@ -732,26 +313,26 @@ def small_action_cross_validation(
     try:
         tools = list_tools(Path(data_root))
         train, test = holdout_split(tools, seed)
-        features = tool_features(tools, _views(train, test), seed, progress=progress)
+        features = tool_features(tools, views_per_file(train, test), seed, progress=progress)
         return {a: _cross_validate(a, train, test, features, seed) for a in actions}
     finally:
         configure_torch(threads)
 
 
 def _cross_validate(action: str, train, test, features, seed: int) -> dict:
-    x_neg, a_neg = _whole_rows([t for t in test if action not in t.affords], features, True)
-    p_neg, l_neg = _part_rows(test, features, originals_only=True)
+    x_neg, a_neg = whole_rows([t for t in test if action not in t.affords], features, True)
+    p_neg, l_neg = part_rows(test, features, originals_only=True)
     p_neg = p_neg[l_neg != action]
     folds = []
     for left_out in (t for t in unique_clouds(train) if action in t.affords):
         rest = [t for t in train if t.content != left_out.content]
-        x, affords = _whole_rows(rest, features, originals_only=False)
+        x, affords = whole_rows(rest, features, originals_only=False)
         scaler = FeatureScaler.fit(x).rounded()
         networks, embeddings = train_joint(scaler.transform(x), affords, seed, actions=(action,))
-        own = _joint_scores(
+        own = joint_scores(
             networks, embeddings, scaler.transform(features[left_out.file].whole[:1]), action
         )[0]
-        others = _joint_scores(networks, embeddings, scaler.transform(x_neg), action)
+        others = joint_scores(networks, embeddings, scaler.transform(x_neg), action)
         fold = {
             "cloud": left_out.file,
             "joint": float(own),
@@ -759,7 +340,7 @@ def _cross_validate(action: str, train, test, features, seed: int) -> dict:
         }
         head = features[left_out.file].head[:1]
         if np.isfinite(head).all():
-            xp, labels = _part_rows(rest, features, originals_only=False)
+            xp, labels = part_rows(rest, features, originals_only=False)
             part_scaler = FeatureScaler.fit(xp).rounded()
             classifier = train_parts(part_scaler.transform(xp), labels, seed, part_types=(action,))[
                 action

@@ -25,6 +25,7 @@ import torch
 from scipy.special import expit
 
 from scorers.errors import InputError
+from scorers.metrics import auc as roc_auc
 from scorers.nets import MLPClassifier, ProgressFn, seed_everything
 from scorers.sim_shape import (
     ROLES,
@@ -34,7 +35,6 @@ from scorers.sim_shape import (
     output_index,
     validate_descriptors,
 )
-from scorers.training.shape import auc as shape_auc
 
 SIM_SHAPE_HYPER = {
     "esf_components": 8,
@@ -223,7 +223,7 @@ def cross_validate(
 
 def auc(scores: np.ndarray, labels: np.ndarray) -> float | None:
     """Area under the ROC curve (ties count half); None without both classes."""
-    value = shape_auc(np.asarray(scores, dtype=np.float64), labels)
+    value = roc_auc(np.asarray(scores, dtype=np.float64), labels)
     return value if np.isfinite(value) else None
 
 
