@@ -10,7 +10,7 @@ The tabletop pipeline the Tool Macgyvering paper uses (PCL's, redone in numpy/sc
    the voxel it fell in;
 4. drop clusters too small or too large to be graspable objects.
 
-The input is an :class:`RGBDFrame` (depth in metres, intrinsics, camera-to-world
+The input is an :class:`~scorers.rgbd.RGBDFrame` (depth in metres, intrinsics, camera-to-world
 pose) or a point cloud already in the world frame, optionally cropped first to a
 workspace box (``SegmentationParams.workspace``). Everything is deterministic: the
 RANSAC draws come from ``SegmentationParams.seed`` and the clustering is a graph's
@@ -30,68 +30,10 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from scorers.errors import ConfigError, InputError
+from scorers.rgbd import CameraIntrinsics, RGBDFrame  # noqa: F401  (moved; re-export until tests/hil/test_zenoh_codec.py, tests/hil/test_zenoh_devices.py and bench/zenoh_rtt.py are updated)
 
-# Tolerance for accepting a camera-to-world matrix as a rigid transform.
-_RIGID_TOLERANCE = 1e-4
 # Slack (m) on the table-hull test so that points on the hull's edge count as inside.
 _HULL_SLACK = 1e-9
-
-
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """Pinhole intrinsics in pixels (OpenCV convention: pixel (u, v) centres at integers)."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    def __post_init__(self) -> None:
-        values = {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy}
-        for name, value in values.items():
-            if not math.isfinite(value):
-                raise InputError(f"camera intrinsics: {name} is {value}, not a finite number")
-        if self.fx <= 0 or self.fy <= 0:
-            raise InputError(
-                f"camera intrinsics: focal lengths must be positive (fx={self.fx}, fy={self.fy})"
-            )
-
-
-@dataclass(frozen=True)
-class RGBDFrame:
-    """One depth image with its camera model and pose.
-
-    ``depth`` is (H, W) in metres; NaN, infinite or 0 marks a missing pixel.
-    ``camera_to_world`` is the 4x4 rigid pose of the camera (OpenCV axes: x right,
-    y down, z forward). ``rgb`` (H, W, 3) is optional and not used by the geometry.
-    """
-
-    depth: np.ndarray
-    intrinsics: CameraIntrinsics
-    camera_to_world: np.ndarray
-    rgb: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        depth = np.asarray(self.depth)
-        if depth.ndim != 2:
-            raise InputError(f"RGB-D frame: depth must be an (H, W) image, got shape {depth.shape}")
-        if depth.size == 0:
-            raise InputError(f"RGB-D frame: the depth image is empty (shape {depth.shape})")
-        if not np.issubdtype(depth.dtype, np.number):
-            raise InputError(f"RGB-D frame: depth must be numeric, got dtype {depth.dtype}")
-        if self.rgb is not None:
-            rgb = np.asarray(self.rgb)
-            if rgb.shape[:2] != depth.shape or rgb.ndim != 3 or rgb.shape[2] != 3:
-                raise InputError(
-                    f"RGB-D frame: rgb shape {rgb.shape} does not match depth shape "
-                    f"{depth.shape} (expected {(*depth.shape, 3)})"
-                )
-        _check_rigid(np.asarray(self.camera_to_world), "RGB-D frame: camera_to_world")
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """(H, W) of the depth image."""
-        return tuple(np.asarray(self.depth).shape)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -580,16 +522,3 @@ def _mul(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     if matrix.ndim == 1:
         return np.einsum("ij,j->i", points, matrix)
     return np.einsum("ij,jk->ik", points, matrix)
-
-
-def _check_rigid(pose: np.ndarray, what: str) -> None:
-    if pose.shape != (4, 4):
-        raise InputError(f"{what} must be a 4x4 matrix, got shape {pose.shape}")
-    if not np.issubdtype(pose.dtype, np.number) or not np.isfinite(pose).all():
-        raise InputError(f"{what} must hold finite numbers")
-    rotation = pose[:3, :3]
-    orthonormal = np.allclose(rotation.T @ rotation, np.eye(3), atol=_RIGID_TOLERANCE)
-    if not orthonormal or np.linalg.det(rotation) < 0:
-        raise InputError(f"{what} is not a rigid transform (rotation not orthonormal, det +1)")
-    if not np.allclose(pose[3], [0, 0, 0, 1], atol=_RIGID_TOLERANCE):
-        raise InputError(f"{what} must have last row [0, 0, 0, 1], got {pose[3].tolist()}")

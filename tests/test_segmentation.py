@@ -14,9 +14,8 @@ from executive.commands import segment as command
 from executive.output import Output
 from scorers.errors import ConfigError, InputError
 from scorers.io.ply import read_ply, read_points, write_ply
+from scorers.rgbd import CameraIntrinsics, RGBDFrame
 from scorers.segmentation import (
-    CameraIntrinsics,
-    RGBDFrame,
     Segmentation,
     SegmentationParams,
     frame_to_points,

@@ -20,7 +20,7 @@ from drivers.camera.protocol import CameraFrame
 from drivers.jobs import Clock, Job
 from drivers.mock_base import MockDevice
 from drivers.registry import SharedResources, check_settings
-from scorers.segmentation import CameraIntrinsics, RGBDFrame
+from scorers.rgbd import CameraIntrinsics, RGBDFrame
 
 
 def blank_frame() -> CameraFrame:

@@ -1,7 +1,7 @@
 """What a behaviour may ask of the RGB-D camera that looks at the workspace.
 
 ``capture`` returns a job whose result is a :class:`CameraFrame`: the depth image
-with its intrinsics and pose (``scorers.segmentation.RGBDFrame``), and, when the
+with its intrinsics and pose (``scorers.rgbd.RGBDFrame``), and, when the
 backend knows them (a simulator does), per-pixel object labels with their names so
 that segmented clusters can be named after the objects they are.
 """
@@ -15,7 +15,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from drivers.jobs import Job
-from scorers.segmentation import RGBDFrame
+from scorers.rgbd import RGBDFrame
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ a pipe without holding the GIL. The mirror shows the scene's objects and the Pan
 attempt). ``render = "inline"`` renders in this process instead (simpler; ticks stall).
 
 The frame becomes a :class:`~drivers.camera.protocol.CameraFrame`: depth, intrinsics and
-pose as ``scorers.segmentation.RGBDFrame``, and pybullet's segmentation mask as
+pose as ``scorers.rgbd.RGBDFrame``, and pybullet's segmentation mask as
 ``labels`` with ``label_names`` (body id -> object name), which the executive uses only
 to name the clusters it segments (never to score them).
 
@@ -36,7 +36,7 @@ from drivers.jobs import CancelToken, Job, ThreadJob
 from drivers.registry import SharedResources, check_settings
 from drivers.sim_world import WORLD_SETTINGS, SimDevice, SimSession, shared_session
 from scorers.errors import ConfigError
-from scorers.segmentation import CameraIntrinsics, RGBDFrame
+from scorers.rgbd import CameraIntrinsics, RGBDFrame
 
 RENDER_MODES = ("process", "inline")
 #: Seconds the mirror may take to start (imports and building the scene).

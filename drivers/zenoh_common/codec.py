@@ -49,7 +49,7 @@ from drivers.errors import (
 )
 from drivers.scio.protocol import ScioStatus, SpectrumReading
 from scorers.errors import ConfigError, InputError, MacgyverError
-from scorers.segmentation import CameraIntrinsics, RGBDFrame
+from scorers.rgbd import CameraIntrinsics, RGBDFrame
 
 #: Major version of the protocol; a message of another major version is refused.
 PROTOCOL_VERSION = 1

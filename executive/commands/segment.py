@@ -21,9 +21,8 @@ from executive.cli import non_negative_int, positive_int
 from executive.output import Output
 from scorers.errors import ConfigError, InputError
 from scorers.io.ply import read_ply, write_ply
+from scorers.rgbd import CameraIntrinsics, RGBDFrame
 from scorers.segmentation import (
-    CameraIntrinsics,
-    RGBDFrame,
     Segmentation,
     SegmentationParams,
     segment_frame,
