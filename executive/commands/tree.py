@@ -60,7 +60,9 @@ def run(args: argparse.Namespace, out: Output) -> int:
     if out.json_mode:
         out.json({"action": action, "nodes": tree_structure(root)})
     elif args.dot:
-        out.print(Text(py_trees.display.dot_tree(root).to_string()))
+        graph = py_trees.display.dot_tree(root)
+        graph.set_name(root.name)  # py_trees names every graph "pastafarianism"
+        out.print(Text(graph.to_string()))
     elif args.ascii:
         out.print(Text(py_trees.display.ascii_tree(root)))
     else:

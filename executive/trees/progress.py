@@ -1,7 +1,7 @@
 """Live progress of a run for a person: the tree's tip, the top of the ranking, each attempt.
 
 Pass :meth:`LiveProgress.on_tick` and :meth:`LiveProgress.on_event` to
-:func:`executive.trees.run_loop.run_tree`. Lines go to stderr through
+:class:`executive.trees.run_loop.Run`. Lines go to stderr through
 :meth:`executive.output.Output.info` (so ``--json`` output on stdout stays clean and
 ``--quiet`` hides them); a tip line is printed only when the tip or its status
 changes, not on every tick.

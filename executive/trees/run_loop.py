@@ -1,7 +1,7 @@
 """The run: set the tree up with its devices, tick it until it ends, abort safely, report.
 
-:func:`run_tree` is what ``executive run`` calls; :class:`Run` is the same with a
-handle, so that another thread (an operator's zenoh command, a test) can call
+:class:`Run` is what ``executive run`` ticks: :meth:`Run.execute` runs the tree to
+the end, and the handle lets another thread (an operator's zenoh command, a test) call
 :meth:`Run.abort` while it ticks. Ctrl-C aborts the same way (a SIGINT handler is
 installed while the run ticks, in the main thread only; a second Ctrl-C raises
 KeyboardInterrupt as usual), and so does SIGTERM, what systemd and docker send to stop
@@ -389,30 +389,3 @@ class Run:
             ticks=ticks,
             exit_signal=self._abort_signal if self.aborted else None,
         )
-
-
-def run_tree(
-    *,
-    root: py_trees.behaviour.Behaviour,
-    devices: Devices,
-    action: str,
-    strategy: str = "direct",
-    tick_period: float = 0.01,
-    timeout: float | None = None,
-    handle_sigint: bool = True,
-    on_tick: Callable[[py_trees.trees.BehaviourTree, float], None] | None = None,
-    on_event: Callable[[RunEvent], None] | None = None,
-) -> RunReport:
-    """Run ``root`` with ``devices`` to the end and report (see :class:`Run`)."""
-    run = Run(
-        root=root,
-        devices=devices,
-        action=action,
-        strategy=strategy,
-        tick_period=tick_period,
-        timeout=timeout,
-        handle_sigint=handle_sigint,
-        on_tick=on_tick,
-        on_event=on_event,
-    )
-    return run.execute()

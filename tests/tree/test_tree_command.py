@@ -32,7 +32,9 @@ def test_unicode_and_ascii_show_every_step(capsys: pytest.CaptureFixture[str]) -
 def test_dot_is_a_graph(capsys: pytest.CaptureFixture[str]) -> None:
     assert _run(["--dot", "--action", "scoop"]) == 0
     printed = capsys.readouterr().out
-    assert printed.startswith("digraph") and '"Macgyver scoop" -> "Segment workspace"' in printed
+    print(printed)
+    assert printed.startswith('digraph "Macgyver scoop" {')
+    assert '"Macgyver scoop" -> "Segment workspace"' in printed
 
 
 def test_json_lists_nodes_with_parents_and_children(capsys: pytest.CaptureFixture[str]) -> None:
