@@ -14,11 +14,11 @@ from py_trees.common import Status
 from drivers.arm.protocol import ObjectRef
 from drivers.errors import DeviceFault
 from executive import blackboard as bb
-from executive.behaviours.device_steps import DeviceSteps, Step
+from executive.behaviours.device_steps import JobSteps, Step
 from scorers.errors import InputError, MacgyverError
 
 
-class Build(DeviceSteps):
+class Build(JobSteps):
     """Build ``candidate`` from ``observations``; ``attempt_outcome`` says why on failure.
 
     - ``setup(devices=...)``: keeps the devices (it uses the arm).

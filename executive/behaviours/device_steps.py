@@ -1,13 +1,15 @@
-"""The base of every behaviour that drives jobs: a plan of steps, one job each, never blocking.
+"""The base of every behaviour that runs jobs: a plan of steps, one job each, never blocking.
 
-A behaviour lists its :class:`Step` objects in :meth:`DeviceSteps.plan` (called by
+Device commands, the ranker and the segmenter alike run as jobs (``drivers.jobs``).
+
+A behaviour lists its :class:`Step` objects in :meth:`JobSteps.plan` (called by
 ``initialise()``, so the plan can depend on the blackboard: a construction has more
 steps than a substitute). ``update()`` polls the current step's job; when it is done
 the step's ``on_result`` gets its value and the next step's job starts in the same
 tick (starting a job never blocks). A step whose job runs past its ``timeout`` is
 cancelled and fails with :class:`~drivers.errors.DeviceTimeout`. Subclasses decide
-what success and failure mean in :meth:`DeviceSteps.succeeded` and
-:meth:`DeviceSteps.failed`.
+what success and failure mean in :meth:`JobSteps.succeeded` and
+:meth:`JobSteps.failed`.
 
 Lifecycle, as py_trees calls it:
 
@@ -52,7 +54,7 @@ class Step:
     on_result: Callable[[Any], None] | None = None
 
 
-class DeviceSteps(py_trees.behaviour.Behaviour):
+class JobSteps(py_trees.behaviour.Behaviour):
     """Runs a plan of steps, one job at a time, polling without blocking."""
 
     def __init__(
@@ -189,6 +191,10 @@ class DeviceSteps(py_trees.behaviour.Behaviour):
     def end_run(self, reason: str) -> None:
         """Say why the run cannot go on (the tree fails after this behaviour)."""
         self.board.set(bb.END_REASON, reason)
+
+
+#: The old name (moved; re-export until executive/behaviours/segment.py and validate.py are updated).
+DeviceSteps = JobSteps
 
 
 def _never() -> Job[Any]:

@@ -17,7 +17,7 @@ from py_trees.common import Status
 from drivers.errors import ScanFailed
 from drivers.scio.protocol import SPECTRUM_LENGTH, SpectrumReading
 from executive import blackboard as bb
-from executive.behaviours.device_steps import DeviceSteps, Step
+from executive.behaviours.device_steps import JobSteps, Step
 from scorers.errors import MacgyverError
 
 
@@ -39,7 +39,7 @@ def check_reading(reading: SpectrumReading, *, target: str) -> np.ndarray:
     return spectrum
 
 
-class Scan(DeviceSteps):
+class Scan(JobSteps):
     """Scan ``scan_target`` ``scans`` times (after a white reference when one is due).
 
     Appends the object, with its spectra, to ``observations``; on failure writes

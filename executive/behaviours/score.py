@@ -24,7 +24,7 @@ from py_trees.common import Status
 from drivers.arm.protocol import AttachPoint
 from drivers.jobs import Job, ThreadJob
 from executive import blackboard as bb
-from executive.behaviours.device_steps import DeviceSteps, Step
+from executive.behaviours.device_steps import JobSteps, Step
 from scorers.errors import InputError, MacgyverError
 
 
@@ -97,7 +97,7 @@ def _xyz(point: Any) -> tuple[float, float, float]:
     return (x, y, z)
 
 
-class Score(DeviceSteps):
+class Score(JobSteps):
     """Run the ranker on ``observations`` and write every candidate to ``candidates``.
 
     - ``setup()``: nothing to connect (the ranker was given at construction).

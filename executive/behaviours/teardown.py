@@ -12,11 +12,11 @@ from py_trees.common import Status
 
 from drivers.errors import DeviceFault
 from executive import blackboard as bb
-from executive.behaviours.device_steps import DeviceSteps, Step
+from executive.behaviours.device_steps import JobSteps, Step
 from scorers.errors import MacgyverError
 
 
-class Teardown(DeviceSteps):
+class Teardown(JobSteps):
     """Release what is held, then reset the workspace.
 
     - ``setup(devices=...)``: keeps the devices (it uses the arm).
