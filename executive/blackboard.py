@@ -17,9 +17,9 @@ key                       value                              written by         
                           ``scan_target`` failed
 ``observations``          tuple[Observation, ...]            Scan (appends)          Score, Build
                           (scanned objects, with spectra)
-``candidates``            tuple[RankingEntry, ...]           Score                   Arbitrate
+``candidates``            tuple[RankingEntry, ...]           Score                   DropInfeasible
                           (everything the ranker returned)
-``ranking``               tuple[RankingEntry, ...]           Arbitrate               the ranking loop
+``ranking``               tuple[RankingEntry, ...]           DropInfeasible          the ranking loop
                           (feasible ones, in order to try)
 ``candidate``             RankingEntry being tried           the ranking loop        Build, Validate, Teardown
 ``attempt_outcome``       AttemptOutcome of ``candidate``    Build, Validate         the ranking loop

@@ -1,4 +1,4 @@
-"""The macgyver tree: segment, scan every object, score, arbitrate, try the ranking in order.
+"""The macgyver tree: segment, scan each object, score, drop the infeasible, try the ranking.
 
 ::
 
@@ -9,8 +9,8 @@
           Retry scan                       Retry: 1 + scan_retries tries
             Scan with SCiO
           Leave object out                 warning, then go on
-      Score candidates                     the injected Ranker, on a worker thread
-      Arbitrate                            feasible candidates, in order
+      Score candidates                     the injected Ranker (it arbitrates), on a worker thread
+      Drop infeasible                      feasible candidates, in the ranker's order
       Try the ranking in order             TryInOrder: ranking -> candidate
         Attempt                            Selector (memory)
           Build and validate               Sequence (memory)
@@ -32,8 +32,8 @@ from dataclasses import dataclass
 import py_trees
 
 from executive import blackboard as bb
-from executive.behaviours.arbitrate import Arbitrate
 from executive.behaviours.build import Build
+from executive.behaviours.drop_infeasible import DropInfeasible
 from executive.behaviours.item_loop import ForEachItem
 from executive.behaviours.scan import LeaveOut, Scan
 from executive.behaviours.score import Ranker, Score
@@ -136,7 +136,7 @@ def create_macgyver_tree(
                 scan_retries=scan_retries, scans_per_object=scans_per_object, timeouts=timeouts
             ),
             Score(ranker=ranker, timeout=timeouts.rank),
-            Arbitrate(keep=keep),
+            DropInfeasible(keep=keep),
             TryInOrder(
                 child=create_attempt_subtree(timeouts=timeouts),
                 max_attempts=max_attempts,

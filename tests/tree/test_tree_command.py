@@ -24,7 +24,7 @@ def test_unicode_and_ascii_show_every_step(capsys: pytest.CaptureFixture[str]) -
     printed = capsys.readouterr().out
     print(printed)
     for name in ("Macgyver squeegee", "Segment workspace", "Scan every object", "Retry scan",
-                 "Leave object out", "Score candidates", "Arbitrate", "Try the ranking in order",
+                 "Leave object out", "Score candidates", "Drop infeasible", "Try the ranking in order",
                  "Build", "Validate", "Tear down", "Fall through"):  # fmt: skip
         assert printed.count(name) >= 2, name
 

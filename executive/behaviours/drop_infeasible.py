@@ -1,10 +1,10 @@
-"""Arbitrate: decide what to try, and in which order, from the scored candidates.
+"""DropInfeasible: the ranking to try is the scored candidates less those that cannot be built.
 
-The ranker already ordered the candidates under the arbitration strategy; this step
-is the executive's side of the decision: drop what cannot be built (infeasible, or a
-score of minus infinity, as Psi_rule gives constructions it rejects), keep the
-ranker's order and ranks, and optionally cap how many are kept. An empty ranking
-ends the run.
+The arbitration itself (the strategy: direct comparison, rule-based, substitution-based)
+runs inside the ranker, behind ``Score``: the candidates arrive already ordered. This
+step drops what cannot be built (infeasible, or a score of minus infinity, as Psi_rule
+gives constructions it rejects), keeps the ranker's order and ranks, and optionally caps
+how many are kept. An empty ranking ends the run.
 """
 
 from __future__ import annotations
@@ -17,14 +17,14 @@ from py_trees.common import Status
 from executive import blackboard as bb
 
 
-class Arbitrate(py_trees.behaviour.Behaviour):
+class DropInfeasible(py_trees.behaviour.Behaviour):
     """Write ``ranking``: the feasible ``candidates`` in order (at most ``keep``).
 
     Instant: ``update()`` does the work in one tick (a filter over ~100 entries) and
     returns SUCCESS, or FAILURE with ``end_reason`` when nothing is feasible.
     """
 
-    def __init__(self, *, name: str = "Arbitrate", keep: int | None = None) -> None:
+    def __init__(self, *, name: str = "Drop infeasible", keep: int | None = None) -> None:
         super().__init__(name=name)
         if keep is not None and keep < 1:
             raise ValueError(f"keep must be >= 1 or None, got {keep}")
