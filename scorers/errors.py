@@ -1,16 +1,15 @@
-"""Errors shared by every layer: each carries a message a person can act on.
+"""Bad input and bad configuration: the two error families every layer raises.
 
-Lower layers (scorers, sim, drivers) raise these; the CLI turns them into one
-line on stderr and an exit code, so the code lives with the lowest layer.
+Both derive from ``macgyver.errors.MacgyverError``, whose module lays out the whole
+taxonomy; the CLI turns them into one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
 
-
-class MacgyverError(Exception):
-    """Base of every error this project raises on purpose."""
-
-    exit_code: int = 1
+# MacgyverError moved to macgyver.errors; re-exported here until executive/behaviours/segment.py,
+# executive/behaviours/validate.py, executive/bench/sim_trials.py, executive/bench/training_trials.py,
+# drivers/zenoh_common/link.py, drivers/arm/sim.py and bench/run.py import it from there.
+from macgyver.errors import MacgyverError
 
 
 class InputError(MacgyverError, ValueError):

@@ -15,7 +15,8 @@ from drivers.arm.protocol import ObjectRef
 from drivers.errors import DeviceFault
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
-from scorers.errors import InputError, MacgyverError
+from macgyver.errors import MacgyverError
+from scorers.errors import InputError
 
 
 class Build(JobSteps):

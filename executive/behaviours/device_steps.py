@@ -35,7 +35,8 @@ from drivers.errors import DeviceFault, DeviceTimeout
 from drivers.jobs import Job
 from drivers.registry import Devices
 from executive import blackboard as bb
-from scorers.errors import ConfigError, MacgyverError
+from macgyver.errors import MacgyverError
+from scorers.errors import ConfigError
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from drivers.errors import ScanFailed
 from drivers.scio.protocol import SPECTRUM_LENGTH, SpectrumReading
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
-from scorers.errors import MacgyverError
+from macgyver.errors import MacgyverError
 
 
 def check_reading(reading: SpectrumReading, *, target: str) -> np.ndarray:

@@ -25,7 +25,8 @@ from drivers.arm.protocol import AttachPoint
 from drivers.jobs import Job, ThreadJob
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
-from scorers.errors import InputError, MacgyverError
+from macgyver.errors import MacgyverError
+from scorers.errors import InputError
 
 
 class CandidateLike(Protocol):

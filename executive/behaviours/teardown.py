@@ -13,7 +13,7 @@ from py_trees.common import Status
 from drivers.errors import DeviceFault
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
-from scorers.errors import MacgyverError
+from macgyver.errors import MacgyverError
 
 
 class Teardown(JobSteps):

@@ -312,7 +312,7 @@ def _models(shape: str) -> Any:
 def _run_one(spec: SceneSpec) -> dict[str, Any]:
     """One scene in a worker, as a checkpoint record (an error is recorded, not raised)."""
     from executive.bench.sim_trials import run_scene
-    from scorers.errors import MacgyverError
+    from macgyver.errors import MacgyverError
 
     started = time.perf_counter()
     try:

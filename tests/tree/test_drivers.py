@@ -24,7 +24,8 @@ from drivers.errors import (
 from drivers.jobs import CancelToken, ThreadJob, TimedJob, wait
 from drivers.scio.mock import MockScio
 from drivers.scio.protocol import Scio
-from scorers.errors import ConfigError, MacgyverError
+from macgyver.errors import MacgyverError
+from scorers.errors import ConfigError
 
 
 def test_thread_job_polls_without_blocking_and_returns_or_raises() -> None:
