@@ -31,7 +31,8 @@ from drivers.arm.protocol import ObjectRef
 from drivers.arm.zenoh import ZenohArm
 from drivers.errors import MacgyverError
 from drivers.zenoh_common.node import DeviceNode
-from drivers.zenoh_common.session import ZenohOptions, open_session
+from drivers.zenoh_common.options import ZenohOptions
+from drivers.zenoh_common.session import open_session
 
 ROBOT = "bench"
 

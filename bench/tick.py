@@ -27,7 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from drivers.arm.mock import MockArm  # noqa: E402
-from drivers.zenoh_common.session import ZenohOptions, open_session  # noqa: E402
+from drivers.zenoh_common.options import ZenohOptions  # noqa: E402
+from drivers.zenoh_common.session import open_session  # noqa: E402
 from executive.monitoring import attach_monitoring  # noqa: E402
 from executive.monitoring.publisher import ExecutiveWatcher  # noqa: E402
 from tests.tree import make_run, mock_devices  # noqa: E402

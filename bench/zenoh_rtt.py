@@ -33,8 +33,10 @@ from drivers.camera.protocol import CameraFrame
 from drivers.camera.zenoh import ZenohCamera
 from drivers.scio.mock import MockScio
 from drivers.scio.zenoh import ZenohScio
+from drivers.zenoh_common.link import RemoteJob
 from drivers.zenoh_common.node import DeviceNode
-from drivers.zenoh_common.session import RemoteJob, ZenohOptions, open_session
+from drivers.zenoh_common.options import ZenohOptions
+from drivers.zenoh_common.session import open_session
 from scorers.segmentation import CameraIntrinsics, RGBDFrame
 
 ROBOT = "bench"

@@ -28,7 +28,7 @@ import zenoh
 from drivers.arm.protocol import ActionOutcome, ArmState, AttachPoint, ObjectRef
 from drivers.errors import JobCancelled
 from drivers.registry import SharedResources
-from drivers.zenoh_common.client import QUICK_TIMEOUT, ZenohClient
+from drivers.zenoh_common.client import QUICK_TIMEOUT, ZenohClient, client_arguments
 from drivers.zenoh_common.codec import (
     BulkArray,
     Reply,
@@ -39,10 +39,7 @@ from drivers.zenoh_common.codec import (
     outcome_from_wire,
 )
 from drivers.zenoh_common.lease import LeasedClient
-from drivers.zenoh_common.session import (
-    RemoteJob,
-    client_arguments,
-)
+from drivers.zenoh_common.link import RemoteJob
 
 #: Seconds each operation may take unless the configuration says otherwise.
 DEFAULT_TIMEOUTS: dict[str, float] = {

@@ -19,13 +19,10 @@ from typing import Any
 
 from drivers.camera.protocol import CameraFrame
 from drivers.registry import SharedResources
-from drivers.zenoh_common.client import ZenohClient
+from drivers.zenoh_common.client import ZenohClient, client_arguments
 from drivers.zenoh_common.codec import Request, frame_from_wire
 from drivers.zenoh_common.lease import LeasedClient
-from drivers.zenoh_common.session import (
-    RemoteJob,
-    client_arguments,
-)
+from drivers.zenoh_common.link import RemoteJob
 
 DEFAULT_TIMEOUTS: dict[str, float] = {"capture": 10.0}
 

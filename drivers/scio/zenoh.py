@@ -27,7 +27,7 @@ from drivers.errors import DeviceError
 from drivers.registry import SharedResources
 from drivers.scio.protocol import ScioStatus, SpectrumReading
 from drivers.scio.serial_protocol import REFLECTANCE_RANGE, check_spectrum
-from drivers.zenoh_common.client import ZenohClient
+from drivers.zenoh_common.client import ZenohClient, client_arguments
 from drivers.zenoh_common.codec import (
     Reply,
     Request,
@@ -36,10 +36,7 @@ from drivers.zenoh_common.codec import (
     scio_status_from_wire,
 )
 from drivers.zenoh_common.lease import LeasedClient
-from drivers.zenoh_common.session import (
-    RemoteJob,
-    client_arguments,
-)
+from drivers.zenoh_common.link import RemoteJob
 from scorers.errors import ConfigError
 
 DEFAULT_TIMEOUTS: dict[str, float] = {"white_reference": 20.0, "scan": 10.0}

@@ -2,25 +2,23 @@
 
 - :mod:`drivers.zenoh_common.codec`: key expressions, the JSON envelope, the bulk
   array frame, and the wire form of values and errors (no zenoh import).
-- :mod:`drivers.zenoh_common.session`: sessions from the shared connection flags
-  (:func:`add_zenoh_flags`, :func:`open_session`) and a client's :class:`DeviceLink`.
+- :mod:`drivers.zenoh_common.options`: how a session is configured
+  (:class:`ZenohOptions`, from a command's flags or a configuration section).
+- :mod:`drivers.zenoh_common.session`: opening a session (:func:`open_session`) and the
+  one session a run's zenoh devices share.
+- :mod:`drivers.zenoh_common.link`: a client's :class:`DeviceLink` to one device node.
+- :mod:`drivers.zenoh_common.client`: what every zenoh client backend shares, and
+  :mod:`drivers.zenoh_common.lease`: the lease a client holds on its node.
 - :mod:`drivers.zenoh_common.node`: :class:`DeviceNode`, which serves any Arm, Scio or
   Camera object as a zenoh device node.
 
-The names below are the ones commands and other packages use.
+The connection flags of the commands are :mod:`executive.zenoh_flags`. The names below
+are the ones commands and other packages use.
 """
 
 from drivers.zenoh_common.codec import PROTOCOL_VERSION, SCHEMA, DeviceKeys, ProtocolError
-from drivers.zenoh_common.session import (
-    DEFAULT_ENDPOINT,
-    DEFAULT_ROBOT,
-    SESSION_RESOURCE,
-    ZenohOptions,
-    add_zenoh_flags,
-    install_session,
-    open_session,
-    options_from_args,
-)
+from drivers.zenoh_common.options import DEFAULT_ENDPOINT, DEFAULT_ROBOT, ZenohOptions
+from drivers.zenoh_common.session import SESSION_RESOURCE, install_session, open_session
 
 __all__ = [
     "DEFAULT_ENDPOINT",
@@ -31,8 +29,6 @@ __all__ = [
     "DeviceKeys",
     "ProtocolError",
     "ZenohOptions",
-    "add_zenoh_flags",
     "install_session",
     "open_session",
-    "options_from_args",
 ]

@@ -26,7 +26,7 @@ import zenoh
 
 from drivers.errors import DeviceError
 from drivers.zenoh_common.codec import Reply, Request
-from drivers.zenoh_common.session import DeviceLink
+from drivers.zenoh_common.link import DeviceLink
 
 _log = logging.getLogger(__name__)
 

@@ -15,15 +15,12 @@ from __future__ import annotations
 
 import argparse
 
-from drivers.zenoh_common.session import (
-    add_zenoh_flags,
-    certificate_name,
-    open_session,
-    options_from_args,
-)
+from drivers.zenoh_common.options import certificate_name
+from drivers.zenoh_common.session import open_session
 from executive.monitoring.control import COMMANDS, default_source, send_control
 from executive.monitoring.publisher import MONITOR_ENDPOINT
 from executive.output import Output
+from executive.zenoh_flags import add_zenoh_flags, options_from_args
 from scorers.errors import ConfigError
 
 NAME = "control"

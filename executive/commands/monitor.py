@@ -19,12 +19,13 @@ import threading
 from rich.console import Console
 
 from drivers.errors import DeviceUnavailable
-from drivers.zenoh_common.session import add_zenoh_flags, open_session, options_from_args
+from drivers.zenoh_common.session import open_session
 from executive.cli import port_number
 from executive.monitoring.publisher import MONITOR_ENDPOINT, ExecutiveWatcher, snapshot_key
 from executive.monitoring.tui import render, show_live
 from executive.monitoring.web import MonitorServer
 from executive.output import Output
+from executive.zenoh_flags import add_zenoh_flags, options_from_args
 from scorers.errors import ConfigError
 
 NAME = "monitor"

@@ -41,6 +41,7 @@ from executive.config import BACKENDS, RobotConfig, load_robot_config
 from executive.monitoring.publisher import MONITOR_ENDPOINT
 from executive.output import Output
 from executive.trees.run_loop import RunEvent, RunReport
+from executive.zenoh_flags import add_zenoh_flags
 from scorers.errors import ConfigError
 from scorers.segmentation import SegmentationParams
 
@@ -128,9 +129,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="no snapshots or operator controls over zenoh (the run is still recorded)",
     )
     parser.add_argument(
-        "--robot", default="sim", help="the robot's name in the monitoring keys (default sim)"
-    )
-    parser.add_argument(
         "--monitor-listen",
         default=None,
         metavar="EP",
@@ -147,40 +145,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--timeout", type=float, default=None, help="abort the run after this many seconds"
     )
-    add_device_connection_flags(parser)
-
-
-def add_device_connection_flags(parser: argparse.ArgumentParser) -> None:
-    """The zenoh connection flags of the hardware devices (``--robot`` above names them too)."""
-    from drivers.zenoh_common.session import DEFAULT_ENDPOINT, MODES
-
-    group = parser.add_argument_group("zenoh devices (--backend hardware)")
-    group.add_argument(
-        "--connect",
-        action="append",
-        metavar="EP",
-        help=f"device nodes' zenoh endpoint (repeatable; default {DEFAULT_ENDPOINT})",
-    )
-    group.add_argument(
-        "--listen", action="append", metavar="EP", help="zenoh endpoint to listen on (repeatable)"
-    )
-    group.add_argument(
-        "--mode",
-        choices=MODES,
-        default=None,
-        help="zenoh mode (default: the --zenoh-config file's, else peer)",
-    )
-    group.add_argument(
-        "--zenoh-config",
-        metavar="FILE",
-        help="zenoh JSON5 configuration file (TLS, access control: docs/security.md); "
-        "the flags above override it when they are given",
-    )
-    group.add_argument(
-        "--multicast-scouting",
-        action="store_true",
-        help="find device nodes by multicast scouting too (off by default: peers are explicit)",
-    )
+    add_zenoh_flags(parser, title="zenoh devices (--backend hardware)")
 
 
 #: Key of the run's monitoring session in the shared resources (closed with the devices).
@@ -195,7 +160,8 @@ def install_monitoring_session(args: argparse.Namespace, shared: SharedResources
         if args.monitor_listen or args.monitor_zenoh_config:
             raise ConfigError("--monitor-listen and --monitor-zenoh-config need publishing")
         return None
-    from drivers.zenoh_common.session import SharedSession, ZenohOptions, open_session
+    from drivers.zenoh_common.options import ZenohOptions
+    from drivers.zenoh_common.session import SharedSession, open_session
 
     options = ZenohOptions(
         listen=(args.monitor_listen,) if args.monitor_listen else (),
@@ -213,15 +179,12 @@ def install_device_session(
     args: argparse.Namespace, config: RobotConfig, shared: SharedResources
 ) -> None:
     """Open the zenoh devices' session from the flags (unless the config file sets it)."""
-    from drivers.zenoh_common.session import (
-        CONNECTION_SETTINGS,
-        DEFAULT_ENDPOINT,
-        install_session,
-        options_from_args,
-    )
+    from drivers.zenoh_common.options import CONNECTION_SETTINGS, DEFAULT_ENDPOINT
+    from drivers.zenoh_common.session import install_session
+    from executive.zenoh_flags import endpoints_given, options_from_args
 
     zenoh_sections = [s for s in config.devices.values() if s.get("backend") == "zenoh"]
-    flags_given = bool(args.connect or args.listen or args.zenoh_config)
+    flags_given = endpoints_given(args)
     if not zenoh_sections:
         if flags_given:
             raise ConfigError("--connect, --listen and --zenoh-config are for zenoh devices")

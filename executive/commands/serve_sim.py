@@ -24,16 +24,12 @@ from typing import Any
 import zenoh
 
 from drivers.registry import Devices, SharedResources, create_devices
-from drivers.zenoh_common.session import (
-    DEFAULT_ENDPOINT,
-    ZenohOptions,
-    add_zenoh_flags,
-    open_session,
-    options_from_args,
-)
+from drivers.zenoh_common.options import DEFAULT_ENDPOINT, ZenohOptions
+from drivers.zenoh_common.session import open_session
 from executive.commands.run import RUN_ACTIONS, sim_world_settings
 from executive.config import load_robot_config
 from executive.output import Output
+from executive.zenoh_flags import add_zenoh_flags, options_from_args
 from scorers.errors import ConfigError
 
 NAME = "serve-sim"

@@ -172,7 +172,8 @@ def open_monitoring_session(
     docs/security.md); ``listen`` overrides its listeners when given, and is the default
     when neither says. A port in use is a ConfigError naming ``listen_flag``.
     """
-    from drivers.zenoh_common.session import ZenohOptions, open_session
+    from drivers.zenoh_common.options import ZenohOptions
+    from drivers.zenoh_common.session import open_session
 
     return open_session(
         ZenohOptions(

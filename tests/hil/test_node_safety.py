@@ -44,7 +44,8 @@ from drivers.zenoh_common.codec import (
     encode_message,
 )
 from drivers.zenoh_common.node import DeviceNode
-from drivers.zenoh_common.session import ZenohOptions, open_session
+from drivers.zenoh_common.options import ZenohOptions
+from drivers.zenoh_common.session import open_session
 from tests import ports
 from tests.hil.test_sigterm import Child, wait_until
 
@@ -316,7 +317,8 @@ _EXECUTIVE = textwrap.dedent(
     import sys, threading, time
     from drivers.arm.protocol import ObjectRef
     from drivers.arm.zenoh import ZenohArm
-    from drivers.zenoh_common.session import ZenohOptions, open_session
+    from drivers.zenoh_common.options import ZenohOptions
+    from drivers.zenoh_common.session import open_session
     session = open_session(ZenohOptions(connect=(sys.argv[1],), robot=sys.argv[2]))
     arm = ZenohArm(session, robot=sys.argv[2], timeouts={"pick": 60.0})
     arm.connect()

@@ -19,14 +19,10 @@ import zenoh
 
 from drivers.errors import DeviceUnavailable
 from drivers.registry import SharedResources
+from drivers.zenoh_common import options as zenoh_options
 from drivers.zenoh_common import session as zenoh_session
-from drivers.zenoh_common.session import (
-    ZenohOptions,
-    build_config,
-    listen_endpoints,
-    open_session,
-    options_from_args,
-)
+from drivers.zenoh_common.options import ZenohOptions, build_config, listen_endpoints
+from drivers.zenoh_common.session import open_session
 from executive.cli import main
 from executive.commands import control as control_command
 from executive.commands import monitor as monitor_command
@@ -34,6 +30,7 @@ from executive.commands import run as run_command
 from executive.commands import serve_sim as serve_sim_command
 from executive.config import load_robot_config
 from executive.output import Output
+from executive.zenoh_flags import options_from_args
 from scorers.errors import ConfigError
 from tests.ports import endpoint, free_port
 
@@ -179,13 +176,13 @@ def test_a_wider_listener_is_explicit_and_warned_about(caplog: pytest.LogCapture
     # Built only (never opened): what --listen beyond loopback would bind, and the warning.
     config = build_config(ZenohOptions(listen=("tcp/0.0.0.0:7447",)))
     assert listen_endpoints(config) == ["tcp/0.0.0.0:7447"]
-    assert zenoh_session.beyond_loopback("tcp/0.0.0.0:7447")
-    assert zenoh_session.beyond_loopback("tcp/[::]:0")
-    assert not zenoh_session.beyond_loopback("tcp/127.0.0.1:7447")
-    assert not zenoh_session.beyond_loopback("tls/[::1]:7447")
-    assert not zenoh_session.beyond_loopback("tcp/localhost:7447")
+    assert zenoh_options.beyond_loopback("tcp/0.0.0.0:7447")
+    assert zenoh_options.beyond_loopback("tcp/[::]:0")
+    assert not zenoh_options.beyond_loopback("tcp/127.0.0.1:7447")
+    assert not zenoh_options.beyond_loopback("tls/[::1]:7447")
+    assert not zenoh_options.beyond_loopback("tcp/localhost:7447")
     with caplog.at_level("WARNING"):
-        zenoh_session._warn_wide_listeners(config)
+        zenoh_options.warn_wide_listeners(config)
     assert "beyond this machine" in caplog.text and "docs/security.md" in caplog.text
 
 
@@ -206,9 +203,9 @@ def test_mode_from_the_file_stands_unless_the_flag_is_given(tmp_path: Path, modu
         base = ["--scene", "squeegee-demo"]
     args = parse(module, [*base, "--zenoh-config", str(file)])
     config = build_config(options_from_args(args))
-    assert zenoh_session._setting(config, "mode") == "client"
+    assert zenoh_options._setting(config, "mode") == "client"
     args = parse(module, [*base, "--zenoh-config", str(file), "--mode", "peer"])
-    assert zenoh_session._setting(build_config(options_from_args(args)), "mode") == "peer"
+    assert zenoh_options._setting(build_config(options_from_args(args)), "mode") == "peer"
 
 
 def test_run_takes_every_shared_connection_flag(tmp_path: Path) -> None:
@@ -221,8 +218,8 @@ def test_run_takes_every_shared_connection_flag(tmp_path: Path) -> None:
     options = options_from_args(args)
     assert options.multicast_scouting and options.robot == "arm2"
     config = build_config(options)
-    assert zenoh_session._setting(config, "mode") == "client"
-    assert zenoh_session._setting(config, "scouting/multicast/enabled") is True
+    assert zenoh_options._setting(config, "mode") == "client"
+    assert zenoh_options._setting(config, "scouting/multicast/enabled") is True
 
 
 def test_client_mode_from_a_file_without_endpoints_is_a_usage_error(tmp_path: Path) -> None:

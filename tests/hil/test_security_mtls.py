@@ -42,7 +42,8 @@ from drivers.scio.mock import MockScio
 from drivers.scio.zenoh import ZenohScio
 from drivers.zenoh_common.codec import DeviceKeys, Request, encode_request
 from drivers.zenoh_common.node import DeviceNode
-from drivers.zenoh_common.session import ZenohOptions, certificate_name, open_session
+from drivers.zenoh_common.options import ZenohOptions, certificate_name
+from drivers.zenoh_common.session import open_session
 from executive.commands import control as control_command
 from executive.commands import monitor as monitor_command
 from executive.monitoring import attach_monitoring

@@ -34,7 +34,8 @@ import pytest
 
 from drivers.arm.mock import MockArm
 from drivers.zenoh_common.node import serve
-from drivers.zenoh_common.session import ZenohOptions, open_session
+from drivers.zenoh_common.options import ZenohOptions
+from drivers.zenoh_common.session import open_session
 from executive.trees.run_loop import EXIT_TERMINATED
 from tests import ports
 

@@ -62,13 +62,8 @@ from drivers.zenoh_common.codec import (
     scio_status_from_wire,
     scio_status_to_wire,
 )
-from drivers.zenoh_common.session import (
-    ZenohOptions,
-    add_zenoh_flags,
-    build_config,
-    options_from_args,
-    options_from_settings,
-)
+from drivers.zenoh_common.options import ZenohOptions, build_config, options_from_settings
+from executive.zenoh_flags import add_zenoh_flags, options_from_args
 from scorers.errors import ConfigError
 from scorers.segmentation import CameraIntrinsics, RGBDFrame
 

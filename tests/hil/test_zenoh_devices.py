@@ -45,12 +45,8 @@ from drivers.registry import Devices, SharedResources, create_devices
 from drivers.scio.mock import MockScio
 from drivers.scio.zenoh import ZenohScio
 from drivers.zenoh_common.node import DeviceNode, NodeFaults, serve
-from drivers.zenoh_common.session import (
-    SESSION_RESOURCE,
-    ZenohOptions,
-    install_session,
-    open_session,
-)
+from drivers.zenoh_common.options import ZenohOptions
+from drivers.zenoh_common.session import SESSION_RESOURCE, install_session, open_session
 from executive import blackboard as bb
 from executive.trees.macgyver import Timeouts, create_macgyver_tree
 from executive.trees.run_loop import Run, RunReport
@@ -324,7 +320,8 @@ _NODE_SCRIPT = textwrap.dedent(
     import sys, threading
     from drivers.arm.mock import MockArm
     from drivers.zenoh_common.node import DeviceNode
-    from drivers.zenoh_common.session import ZenohOptions, open_session
+    from drivers.zenoh_common.options import ZenohOptions
+    from drivers.zenoh_common.session import open_session
     session = open_session(ZenohOptions(listen=(sys.argv[1],), robot=sys.argv[2]))
     DeviceNode(session, MockArm(delays={"pick": 30.0}), robot=sys.argv[2]).start()
     print("serving", flush=True)

@@ -16,7 +16,8 @@ from pathlib import Path
 import zenoh
 
 from drivers.arm.mock import MockArm
-from drivers.zenoh_common.session import ZenohOptions, open_session
+from drivers.zenoh_common.options import ZenohOptions
+from drivers.zenoh_common.session import open_session
 from executive.monitoring import RunMonitor, attach_monitoring
 from executive.trees.run_loop import Run, RunReport
 from tests.ports import endpoint

@@ -7,7 +7,8 @@ import json
 
 import pytest
 
-from drivers.zenoh_common.session import ZenohOptions, open_session
+from drivers.zenoh_common.options import ZenohOptions
+from drivers.zenoh_common.session import open_session
 from executive import blackboard as bb
 from executive.commands import monitor as monitor_command
 from executive.monitoring.publisher import ExecutiveWatcher, SnapshotPublisher

@@ -1,0 +1,88 @@
+"""The zenoh connection flags every command that talks zenoh shares (as zenoh-python's
+examples do): ``--connect EP`` and ``--listen EP`` (repeatable), ``--mode peer|client``,
+``--zenoh-config FILE``, ``--robot NAME`` (default ``sim``) and ``--multicast-scouting``.
+
+:func:`add_zenoh_flags` adds them to a command's parser; :func:`options_from_args` turns
+the parsed flags into :class:`~drivers.zenoh_common.options.ZenohOptions` (what the
+flags mean, and that a flag overrides the configuration file only when it is given, is
+said there).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+from drivers.zenoh_common.options import DEFAULT_ENDPOINT, DEFAULT_ROBOT, MODES, ZenohOptions
+
+
+def add_zenoh_flags(parser: argparse.ArgumentParser, *, title: str = "zenoh connection") -> None:
+    """Add the shared connection flags to a command's parser, as the group ``title``."""
+    group = parser.add_argument_group(title)
+    group.add_argument(
+        "--connect",
+        action="append",
+        metavar="EP",
+        default=None,
+        help=f"zenoh endpoint to connect to, e.g. {DEFAULT_ENDPOINT} (repeatable)",
+    )
+    group.add_argument(
+        "--listen",
+        action="append",
+        metavar="EP",
+        default=None,
+        help="zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable); by default "
+        "nothing listens beyond loopback: listening on another address (tcp/0.0.0.0:7447) "
+        "lets anyone who reaches it in, unless --zenoh-config sets TLS and access control",
+    )
+    group.add_argument(
+        "--mode",
+        choices=MODES,
+        default=None,
+        help="zenoh session mode (default: the --zenoh-config file's, else peer)",
+    )
+    group.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        default=None,
+        help="zenoh JSON5 configuration file (TLS, access control: docs/security.md); "
+        "the flags above override it when they are given",
+    )
+    group.add_argument(
+        "--robot",
+        metavar="NAME",
+        default=DEFAULT_ROBOT,
+        help=f"robot name in the key expressions macgyver/NAME/... (default: {DEFAULT_ROBOT})",
+    )
+    group.add_argument(
+        "--multicast-scouting",
+        action="store_true",
+        help="find peers by multicast scouting too (off by default: peers are explicit)",
+    )
+
+
+def endpoints_given(args: argparse.Namespace) -> bool:
+    """True when the flags name where to connect or listen (an endpoint or a config file)."""
+    return bool(args.connect or args.listen or args.zenoh_config)
+
+
+def options_from_args(
+    args: argparse.Namespace,
+    *,
+    default_connect: Sequence[str] = (),
+    default_listen: Sequence[str] = (),
+) -> ZenohOptions:
+    """Options from parsed flags; the command's defaults apply when neither endpoint is given
+    and no configuration file is (the file's own endpoints win over the defaults)."""
+    connect = tuple(args.connect or ())
+    listen = tuple(args.listen or ())
+    if not endpoints_given(args):
+        connect, listen = tuple(default_connect), tuple(default_listen)
+    return ZenohOptions(
+        connect=connect,
+        listen=listen,
+        mode=getattr(args, "mode", None),
+        config_file=args.zenoh_config,
+        robot=args.robot,
+        multicast_scouting=bool(getattr(args, "multicast_scouting", False)),
+    )
