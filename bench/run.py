@@ -32,6 +32,7 @@ from pathlib import Path
 _HERE = Path(__file__).resolve().parent
 sys.path[:] = [entry for entry in sys.path if Path(entry or ".").resolve() != _HERE]
 
+from executive.assembly import RUN_ACTIONS  # noqa: E402
 from executive.commands import run as run_command  # noqa: E402
 from executive.output import Output  # noqa: E402
 from scorers.errors import MacgyverError  # noqa: E402
@@ -138,7 +139,7 @@ def summarise(action: str, results: list[RunResult]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--actions", default=",".join(run_command.RUN_ACTIONS))
+    parser.add_argument("--actions", default=",".join(RUN_ACTIONS))
     parser.add_argument("--scenes", type=int, default=10, help="seeded scenes per action")
     parser.add_argument(
         "--seeds", default=None, help="comma-separated seeds instead of 0..scenes-1 (reruns)"
@@ -163,7 +164,7 @@ def main() -> None:
     except MacgyverError as error:
         parser.error(f"--held-out: {error}")
     actions = [name.strip() for name in args.actions.split(",") if name.strip()]
-    unknown = sorted(set(actions) - set(run_command.RUN_ACTIONS))
+    unknown = sorted(set(actions) - set(RUN_ACTIONS))
     if unknown:
         parser.error(f"unknown action(s) {', '.join(unknown)}")
     seeds = range(args.scenes)

@@ -3,7 +3,7 @@
 A scene is ``executive run --action A --objects N --seed S`` without the tree: the same
 world (``drivers.sim_world.SimSession``), the same devices (the sim camera rendering
 inline, the sim SCiO, the sim arm), the same segmenter and capabilities
-(``executive.commands.run``), the same real ranker (``ScorersRanker``, macgyver mode)
+(``executive.assembly``), the same real ranker (``ScorersRanker``, macgyver mode)
 and the same feasibility filter as the tree's Arbitrate. Then, instead of stopping at
 the first tool that works, every candidate up to the rank limit is built and validated
 in rank order, exactly as the tree's Build, Validate and Teardown drive the arm (pick
@@ -171,13 +171,10 @@ def _finish(job: Job[Any], timeout: float | None) -> Any:
 def observe(devices: SimDevices, *, timeouts: Any) -> tuple[list[bb.Observation], list[str]]:
     """Capture, segment and scan as the tree's Segment and scan loop do: the observations
     (points, spectra, catalogue capabilities) and the warnings of objects left out."""
-    from drivers.sim_world import catalogue_capabilities
+    from executive.assembly import sim_segmenter
     from executive.behaviours.scan import check_reading
-    from executive.commands.run import make_segmenter, sim_segmentation_params
 
-    world = devices.session.world
-    params = sim_segmentation_params(world.table_extent, world.table_height)
-    segmenter = make_segmenter(params, catalogue_capabilities(devices.session))
+    segmenter = sim_segmenter(devices.session)
     frame = _finish(devices.camera.capture(), timeouts.capture)
     segments = segmenter(frame)
     _finish(devices.scio.white_reference(), timeouts.white_reference)
@@ -288,11 +285,12 @@ def teardown(devices: SimDevices, *, timeouts: Any) -> None:
 def run_scene(spec: SceneSpec, *, models: Any) -> SceneResult:
     """Build the world of ``spec``, observe, rank, and validate up to ``spec.limit``."""
     from drivers.sim_world import SimSession, SimWorldSettings
-    from executive.behaviours.score import ScorersRanker
+    from executive.assembly import make_ranker
+    from executive.config import robot_config
     from executive.trees.macgyver import Timeouts
-    from scorers.graspability import Gripper
 
     started = time.perf_counter()
+    config = robot_config("sim")  # the run's default robot
     timeouts = Timeouts()
     session = SimSession(SimWorldSettings(action=spec.action, objects=spec.objects, seed=spec.seed))
     devices = SimDevices(session)
@@ -300,7 +298,7 @@ def run_scene(spec: SceneSpec, *, models: Any) -> SceneResult:
         observations, warnings = observe(devices, timeouts=timeouts)
         ranked_at = time.perf_counter()
         # The run's default robot: a Panda's gripper decides what can be held.
-        ranker = ScorersRanker(models=models, mode="macgyver", gripper=Gripper())
+        ranker = make_ranker(models, config)
         ranking = feasible_ranking(ranker, spec.action, observations, spec.strategy)
         rank_seconds = time.perf_counter() - ranked_at
         chosen = ranking if spec.limit is None else ranking[: spec.limit]

@@ -92,7 +92,7 @@ def choose_constructions(
 
 def run_training_scene(spec: TrainingScene, *, models: Any, out_dir: Path) -> dict[str, Any]:
     """Observe, rank and try ``spec``'s candidates; write the points; return the record."""
-    from executive.behaviours.score import ScorersRanker
+    from executive.assembly import make_ranker
     from executive.bench.sim_trials import (
         SceneSession,
         SimDevices,
@@ -100,17 +100,18 @@ def run_training_scene(spec: TrainingScene, *, models: Any, out_dir: Path) -> di
         observe,
         try_candidate,
     )
+    from executive.config import robot_config
     from executive.trees.macgyver import Timeouts
-    from scorers.graspability import Gripper
     from sim.scenes import make_scene
 
     started = time.perf_counter()
     scene = make_scene(spec.action, spec.objects, spec.seed, substitute=spec.substitute)
     devices = SimDevices(SceneSession(scene, seed=spec.seed))
+    config = robot_config("sim")  # the run's default robot
     timeouts = Timeouts()
     try:
         observations, warnings = observe(devices, timeouts=timeouts)
-        ranker = ScorersRanker(models=models, mode="macgyver", gripper=Gripper())
+        ranker = make_ranker(models, config)
         ranking = feasible_ranking(ranker, spec.action, observations, "direct")
         known = {(c.part, c.handle) for c in scene.constructions}
         rng = np.random.default_rng([spec.seed, ACTIONS.index(spec.action)])

@@ -1,7 +1,7 @@
 """``executive serve-sim``: the simulator as a robot, its devices served as zenoh nodes.
 
 Builds the simulated world and its arm, camera and SCiO exactly as ``executive run
---backend sim`` does (the same scene flags: ``--scene NAME``, or ``--objects N --seed S``
+--backend sim`` does (:func:`executive.assembly.create_sim_devices`) (the same scene flags: ``--scene NAME``, or ``--objects N --seed S``
 with ``--action A`` to lay out a random scene for that action, or ``--action A`` alone
 for the demo scene ``<A>-demo``; one of ``--scene``/``--action`` is required), connects
 them, and serves each on ``macgyver/<robot>/<kind>`` (docs/protocol.md) until Ctrl-C or
@@ -23,10 +23,10 @@ from typing import Any
 
 import zenoh
 
-from drivers.registry import Devices, SharedResources, create_devices
+from drivers.registry import Devices
 from drivers.zenoh_common.options import DEFAULT_ENDPOINT, ZenohOptions
 from drivers.zenoh_common.session import open_session
-from executive.commands.run import RUN_ACTIONS, sim_world_settings
+from executive.assembly import RUN_ACTIONS, SceneFlags, create_sim_devices, sim_world_settings
 from executive.config import load_robot_config
 from executive.output import Output
 from executive.zenoh_flags import add_zenoh_flags, options_from_args
@@ -67,28 +67,7 @@ def world_settings(args: argparse.Namespace) -> dict[str, Any]:
         )
     if args.objects is not None and args.action is None:
         raise ConfigError("--objects lays out a random scene for an action: give --action A")
-    config = load_robot_config("sim")
-    if args.action is None:
-        # A named scene needs no action; run's rules only use it for the default name.
-        given = argparse.Namespace(**{**vars(args), "action": "squeegee"})
-        return sim_world_settings(given, config)
-    return sim_world_settings(args, config)
-
-
-def build_devices(settings: dict[str, Any]) -> Devices:
-    """The simulated world and its three devices, as ``run --backend sim`` builds them."""
-    from drivers.sim_world import SHARED_KEY, SimSession, SimWorldSettings
-
-    shared = SharedResources()
-    try:
-        shared.put(
-            SHARED_KEY,
-            SimSession(SimWorldSettings.from_mapping(settings, where="--scene/--objects")),
-        )
-        return create_devices(load_robot_config("sim").devices, shared=shared)
-    except BaseException:
-        shared.close()
-        raise
+    return sim_world_settings(SceneFlags.from_args(args), load_robot_config("sim"))
 
 
 @contextmanager
@@ -150,7 +129,7 @@ def run(args: argparse.Namespace, out: Output) -> int:
     # Before the world: a port in use is a usage error, found at once.
     session = open_session(options)
     try:
-        devices = build_devices(settings)
+        devices = create_sim_devices(settings)
     except BaseException:
         session.close()
         raise

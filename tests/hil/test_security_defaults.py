@@ -23,6 +23,7 @@ from drivers.zenoh_common import options as zenoh_options
 from drivers.zenoh_common import session as zenoh_session
 from drivers.zenoh_common.options import ZenohOptions, build_config, listen_endpoints
 from drivers.zenoh_common.session import open_session
+from executive import assembly
 from executive.cli import main
 from executive.commands import control as control_command
 from executive.commands import monitor as monitor_command
@@ -140,8 +141,8 @@ def test_run_and_serve_sim_sessions_listen_only_on_loopback(
     args.monitor_listen = endpoint(free_port())  # the default 7448 may be taken here
     shared = SharedResources()
     try:
-        run_command.install_monitoring_session(args, shared)
-        run_command.install_device_session(args, load_robot_config("hardware"), shared)
+        assembly.install_monitoring_session(args, shared)
+        assembly.install_device_session(args, load_robot_config("hardware"), shared)
     finally:
         shared.close()
     # serve-sim: stopped once its session is open (the world is not needed).
@@ -150,7 +151,7 @@ def test_run_and_serve_sim_sessions_listen_only_on_loopback(
     def no_world(_settings: object) -> None:
         raise _Stop
 
-    monkeypatch.setattr(serve_sim_command, "build_devices", no_world)
+    monkeypatch.setattr(serve_sim_command, "create_sim_devices", no_world)
     with pytest.raises(_Stop):
         serve_sim_command.run(args, Output(json_mode=False, verbosity=-1))
     _check_loopback(opened, 3)

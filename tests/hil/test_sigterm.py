@@ -16,7 +16,6 @@ child's exit.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -170,15 +169,13 @@ ROBOT = "term"
 def served_scene(arm: MockArm) -> Iterator[tuple[str, list]]:
     """The simulator's camera and SCiO for the squeegee demo scene and ``arm``, served as
     device nodes on a free loopback port; yields the endpoint and the nodes (arm first)."""
-    from executive.commands.run import sim_world_settings
-    from executive.commands.serve_sim import build_devices
+    from executive.assembly import SceneFlags, create_sim_devices, sim_world_settings
     from executive.config import load_robot_config
 
     settings = sim_world_settings(
-        argparse.Namespace(action="squeegee", seed=None, scene=SCENE, objects=None, gui=False),
-        load_robot_config("sim"),
+        SceneFlags(action="squeegee", scene=SCENE), load_robot_config("sim")
     )
-    sim = build_devices(settings)  # the simulator's camera and SCiO; its arm stays unused
+    sim = create_sim_devices(settings)  # the simulator's camera and SCiO; its arm stays unused
     endpoint = ports.endpoint()
     session = open_session(ZenohOptions(listen=(endpoint,), robot=ROBOT))
     nodes = []

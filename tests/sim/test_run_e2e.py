@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from executive.assembly import RUN_ACTIONS
 from executive.commands import run as run_command
 from executive.output import Output
 from tests.ports import free_port
@@ -59,7 +60,7 @@ def _recorded_kinds(record: Path) -> set[str]:
         pytest.param(action, marks=pytest.mark.xfail(reason=NOT_YET[action], strict=True))
         if action in NOT_YET
         else action
-        for action in run_command.RUN_ACTIONS
+        for action in RUN_ACTIONS
     ],
 )
 def test_the_demo_scene_succeeds_end_to_end(

@@ -290,13 +290,12 @@ def test_hardware_backend_needs_the_zenoh_drivers() -> None:
 
 
 def test_sim_segmentation_finds_every_demo_object_and_names_it(fresh: Devices) -> None:
-    from executive.commands.run import make_segmenter, sim_segmentation_params
+    from executive.assembly import sim_segmenter
 
     devices = fresh
     session = _session(devices)
     world = session.world
-    params = sim_segmentation_params(world.table_extent, world.table_height)
-    segment = make_segmenter(params, catalogue_capabilities(session))
+    segment = sim_segmenter(session)
     frame = wait(devices.camera.capture(), timeout=10)
     found = segment(frame)
     for observation in found:
