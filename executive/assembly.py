@@ -6,7 +6,7 @@
     world           the simulated world (drivers.sim_world), when a device is simulated
     models          the ranker's scorers (scorers.ranking.ScoringModels)
     devices         drivers.registry.create_devices: on the world, or on the zenoh session
-    tree            executive.trees.macgyver: the segmenter, the ranker, the step timeouts
+    tree            executive.trees.macgyver: the one segmenter, the ranker, the step timeouts
     monitoring      executive.monitoring: snapshots, operator controls, the recording
 
 ``executive run`` builds a whole run here (:func:`build_run`); ``executive serve-sim``
@@ -19,16 +19,12 @@ builds the world and its devices (:func:`sim_world_settings`, :func:`create_sim_
 from __future__ import annotations
 
 import argparse
-from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from drivers.registry import Devices, SharedResources, create_devices
-from executive import blackboard as bb
 from executive.config import RobotConfig, load_robot_config
 from executive.monitoring.publisher import MONITOR_ENDPOINT
 from executive.output import Output
@@ -39,6 +35,7 @@ from scorers.segmentation import SegmentationParams
 if TYPE_CHECKING:
     from drivers.sim_world import SimSession, SimWorldSettings
     from executive.behaviours.score import ScorersRanker
+    from executive.behaviours.segment import TabletopSegmenter
     from executive.monitoring import RunMonitor
     from executive.trees.run_loop import Run
     from scorers.ranking import ScoringModels
@@ -150,37 +147,12 @@ def sim_knowledge(session: SimSession) -> tuple[SegmentationParams, dict[str, An
     return params, catalogue_capabilities(session)
 
 
-def make_segmenter(
-    params: SegmentationParams | None, capabilities: Mapping[str, Any]
-) -> Callable[[Any], list[bb.Observation]]:
-    """A Segmenter: tabletop segmentation, clusters named by the camera's labels if it has
-    them (and merged when one object fell into several), capabilities by name."""
-    from scorers.segmentation import segment_frame
-
-    def segment(frame: Any) -> list[bb.Observation]:
-        found = segment_frame(frame.rgbd, params)
-        clusters: dict[str, list[np.ndarray]] = {}
-        for index, item in enumerate(found.objects, start=1):
-            name = f"object_{index}"
-            if frame.labels is not None:
-                labels = np.asarray(frame.labels).ravel()[item.indices]
-                counts = Counter(int(label) for label in labels if int(label) in frame.label_names)
-                if counts:
-                    name = frame.label_names[counts.most_common(1)[0][0]]
-            clusters.setdefault(name, []).append(np.asarray(item.points))
-        return [
-            bb.Observation(
-                name=name, points=np.vstack(parts), capabilities=capabilities.get(name, {})
-            )
-            for name, parts in clusters.items()
-        ]
-
-    return segment
-
-
-def sim_segmenter(session: SimSession) -> Callable[[Any], list[bb.Observation]]:
+def sim_segmenter(session: SimSession) -> TabletopSegmenter:
     """The segmenter of a run in the simulated world of ``session``."""
-    return make_segmenter(*sim_knowledge(session))
+    from executive.behaviours.segment import TabletopSegmenter
+
+    params, capabilities = sim_knowledge(session)
+    return TabletopSegmenter(params=params, capabilities=capabilities)
 
 
 def served_sim_knowledge(
@@ -331,6 +303,7 @@ def build_run(
 ) -> AssembledRun:
     """Build everything ``executive run``'s flags ``args`` ask for, in the module's order."""
     from drivers.sim_world import SimWorldSettings
+    from executive.behaviours.segment import TabletopSegmenter
     from executive.monitoring.recorder import default_recording_path
     from executive.trees.macgyver import Timeouts, create_macgyver_tree
     from executive.trees.progress import LiveProgress
@@ -382,7 +355,7 @@ def build_run(
         root = create_macgyver_tree(
             action=args.action,
             ranker=make_ranker(models, config),
-            segmenter=make_segmenter(params, capabilities),
+            segmenter=TabletopSegmenter(params=params, capabilities=capabilities),
             max_attempts=args.max_attempts,
             scan_retries=2,
             scans_per_object=1,

@@ -2,16 +2,20 @@
 
 Two steps, each a job: the camera's capture, then the segmenter on a worker thread
 (RANSAC and clustering take a few hundred milliseconds, too long for a tick). The
-segmenter is injected (:class:`Segmenter`); :func:`segment_workspace` is the default,
-PCL's tabletop pipeline in ``scorers.segmentation``, naming each cluster after the
-object most of its pixels show when the camera labels pixels (a simulator does), else
-``object_1``, ``object_2``, ... largest first.
+segmenter is injected (:class:`Segmenter`); :class:`TabletopSegmenter` is the one the
+executive runs (:data:`segment_workspace` is it with the default parameters): PCL's
+tabletop pipeline in ``scorers.segmentation``, naming each cluster after the object
+most of its pixels show when the camera labels pixels (a simulator does), else
+``object_1``, ``object_2``, ... largest first; clusters of one name (occlusion split an
+object) are merged into one observation, which gets that name's capabilities.
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from typing import Protocol
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from py_trees.common import Status
@@ -23,6 +27,9 @@ from executive import blackboard as bb
 from executive.behaviours.device_steps import DeviceSteps, Step
 from scorers.errors import MacgyverError
 
+if TYPE_CHECKING:
+    from scorers.segmentation import SegmentationParams
+
 
 class Segmenter(Protocol):
     """Turns one camera frame into the objects on the table (may take a while)."""
@@ -30,27 +37,39 @@ class Segmenter(Protocol):
     def __call__(self, frame: CameraFrame) -> list[bb.Observation]: ...
 
 
-def segment_workspace(frame: CameraFrame) -> list[bb.Observation]:
-    """The tabletop segmentation of ``frame``, clusters named as the module docstring says."""
-    from scorers.segmentation import segment_frame
+@dataclass(frozen=True)
+class TabletopSegmenter:
+    """A :class:`Segmenter`: the tabletop segmentation of a frame with ``params`` (None: the
+    defaults), clusters named and merged as the module docstring says, each observation
+    with ``capabilities[name]`` (pierces, grasps, magnets, ...; none when not listed)."""
 
-    found = segment_frame(frame.rgbd)
-    names: list[str] = []
-    for index, item in enumerate(found.objects, start=1):
-        name = f"object_{index}"
-        if frame.labels is not None:
-            labels = np.asarray(frame.labels).ravel()[item.indices]
-            counts = Counter(int(label) for label in labels if int(label) in frame.label_names)
-            if counts:
-                name = frame.label_names[counts.most_common(1)[0][0]]
-        # Two clusters of one object (occlusion splits it) keep distinct names.
-        while name in names:
-            name = f"{name}'"
-        names.append(name)
-    return [
-        bb.Observation(name=name, points=item.points)
-        for name, item in zip(names, found.objects, strict=True)
-    ]
+    params: SegmentationParams | None = None
+    capabilities: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    def __call__(self, frame: CameraFrame) -> list[bb.Observation]:
+        """The objects on the table in ``frame``, in the order their first cluster came."""
+        from scorers.segmentation import segment_frame
+
+        found = segment_frame(frame.rgbd, self.params)
+        clusters: dict[str, list[np.ndarray]] = {}
+        for index, item in enumerate(found.objects, start=1):
+            name = f"object_{index}"
+            if frame.labels is not None:
+                labels = np.asarray(frame.labels).ravel()[item.indices]
+                counts = Counter(int(label) for label in labels if int(label) in frame.label_names)
+                if counts:
+                    name = frame.label_names[counts.most_common(1)[0][0]]
+            clusters.setdefault(name, []).append(np.asarray(item.points))
+        return [
+            bb.Observation(
+                name=name, points=np.vstack(parts), capabilities=self.capabilities.get(name, {})
+            )
+            for name, parts in clusters.items()
+        ]
+
+
+#: The default segmenter: the tabletop segmentation with its default parameters.
+segment_workspace: Segmenter = TabletopSegmenter()
 
 
 class Segment(DeviceSteps):
