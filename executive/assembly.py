@@ -6,19 +6,21 @@
     world           the simulated world (drivers.sim_world), when a device is simulated
     models          the ranker's scorers (scorers.ranking.ScoringModels)
     devices         drivers.registry.create_devices: on the world, or on the zenoh session
-    tree            executive.trees.macgyver: the one segmenter, the ranker, the step timeouts
+    tree            executive.trees.macgyver: the one segmenter, the ranker, and the step
+                    timeouts the configuration gives
     monitoring      executive.monitoring: snapshots, operator controls, the recording
 
 ``executive run`` builds a whole run here (:func:`build_run`); ``executive serve-sim``
 builds the world and its devices (:func:`sim_world_settings`, :func:`create_sim_devices`);
 ``bench/run.py`` goes through ``executive run``; the simulator trials of
 ``executive.bench`` take their segmenter, ranker and timeouts from here
-(:func:`sim_segmenter`, :func:`make_ranker`).
+(:func:`sim_segmenter`, :func:`make_ranker`, :func:`tree_timeouts`).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +39,7 @@ if TYPE_CHECKING:
     from executive.behaviours.score import ScorersRanker
     from executive.behaviours.segment import TabletopSegmenter
     from executive.monitoring import RunMonitor
+    from executive.trees.macgyver import Timeouts
     from executive.trees.run_loop import Run
     from scorers.ranking import ScoringModels
 
@@ -52,6 +55,22 @@ RUN_ACTIONS = ("hit", "scoop", "flip", "screw", "rake", "squeegee")
 SIM_MIN_HEIGHT = 0.001
 SIM_PLANE_DISTANCE = 0.0015
 SIM_MAX_HEIGHT = 0.3
+
+#: Which device operation each timed step of the tree waits for (Timeouts field: device
+#: kind, operation in that device's ``timeouts`` setting).
+STEP_OPERATIONS: dict[str, tuple[str, str]] = {
+    "capture": ("camera", "capture"),
+    "white_reference": ("scio", "white_reference"),
+    "scan": ("scio", "scan"),
+    "pick": ("arm", "pick"),
+    "attach": ("arm", "attach"),
+    "action": ("arm", "execute_action"),
+    "release": ("arm", "release"),
+    "reset": ("arm", "reset_workspace"),
+}
+#: Seconds a step waits beyond its operation's configured timeout and the client's reply
+#: margin, so that the device's own DeviceTimeout (naming the node) ends the step first.
+STEP_SLACK = 1.0
 
 #: Key of the run's monitoring session in the shared resources (closed with the devices).
 MONITORING_SESSION = "zenoh.monitoring"
@@ -119,6 +138,22 @@ def sim_world_settings(flags: SceneFlags, config: RobotConfig) -> dict[str, Any]
             raise ConfigError("a demo scene has its own layout seed: use --objects N --seed S")
         sim.pop("action", None)
     return sim
+
+
+def tree_timeouts(config: RobotConfig) -> Timeouts:
+    """The tree's step timeouts: the defaults, except for a step whose device operation has
+    a ``timeouts`` setting (``[arm] timeouts = { execute_action = 180 }``): that step waits
+    as long, plus the reply margin the device's client waits beyond it, plus STEP_SLACK."""
+    from drivers.zenoh_common.client import DEFAULT_REPLY_MARGIN
+    from executive.trees.macgyver import Timeouts
+
+    given: dict[str, float] = {}
+    for step, (kind, operation) in STEP_OPERATIONS.items():
+        seconds = config.operation_timeouts(kind).get(operation)
+        if seconds is not None:
+            margin = float(config.devices[kind].get("reply_margin", DEFAULT_REPLY_MARGIN))
+            given[step] = seconds + margin + STEP_SLACK
+    return dataclasses.replace(Timeouts(), **given)
 
 
 # -- world ------------------------------------------------------------------------------------
@@ -191,7 +226,7 @@ def create_sim_devices(settings: dict[str, Any]) -> Devices:
     shared = SharedResources()
     try:
         open_sim_world(SimWorldSettings.from_mapping(settings, where="--scene/--objects"), shared)
-        return create_devices(load_robot_config("sim").devices, shared=shared)
+        return create_devices(load_robot_config("sim").device_settings(), shared=shared)
     except BaseException:
         shared.close()
         raise
@@ -305,7 +340,7 @@ def build_run(
     from drivers.sim_world import SimWorldSettings
     from executive.behaviours.segment import TabletopSegmenter
     from executive.monitoring.recorder import default_recording_path
-    from executive.trees.macgyver import Timeouts, create_macgyver_tree
+    from executive.trees.macgyver import create_macgyver_tree
     from executive.trees.progress import LiveProgress
     from executive.trees.run_loop import Run
 
@@ -340,7 +375,7 @@ def build_run(
 
             capabilities = {**capabilities, **load_capabilities(args.capabilities)}
         install_device_session(args, config, shared)
-        devices = create_devices(config.devices, shared=shared)
+        devices = create_devices(config.device_settings(), shared=shared)
     except BaseException:
         shared.close()
         raise
@@ -359,7 +394,7 @@ def build_run(
             max_attempts=args.max_attempts,
             scan_retries=2,
             scans_per_object=1,
-            timeouts=Timeouts(),
+            timeouts=tree_timeouts(config),
             postpone=not args.in_rank_order,
         )
         run = Run(

@@ -6,6 +6,9 @@ optional ``[sim]`` section for the simulated world::
     [arm]
     backend = "sim"
     speed = 0.5
+    # zenoh backends: seconds per operation; the tree's steps wait as long (plus the
+    # reply margin), so a slow action is not cut off (executive.assembly.tree_timeouts)
+    # timeouts = { execute_action = 180 }
 
     [scio]
     backend = "sim"
@@ -17,8 +20,9 @@ optional ``[sim]`` section for the simulated world::
     [sim]                 # defaults for --scene / --objects / --seed / --gui
     scene = "squeegee-demo"
 
-    [gripper]             # what the hand can hold (default: a Franka Panda's)
-    max_width = 0.075     # m, the widest cross-section the fingers close on
+    [gripper]             # what the hand can hold (default: a Franka Panda's); the
+    max_width = 0.075     # ranker's and the simulated arm's: the widest cross-section
+                          # the fingers close on (m)
 
     [segmentation]        # how the camera's frames are cut into objects (real hardware)
     workspace = [[0.2, -0.4, 0.6], [0.9, 0.4, 1.2]]   # world-frame box to crop to first
@@ -83,6 +87,11 @@ DEVICE_NUMBER_SETTINGS: tuple[str, ...] = (
 DEVICE_TEXT_SETTINGS: tuple[str, ...] = ("backend", "name", "robot", "scene", "action")
 DEVICE_FLAG_SETTINGS: tuple[str, ...] = ("gui", "available")
 DEVICE_INTEGER_SETTINGS: tuple[str, ...] = ("objects", "seed", "retries")
+#: Device settings that are tables of operation = seconds (> 0).
+DEVICE_TIMEOUT_SETTINGS: tuple[str, ...] = ("timeouts",)
+#: The simulated arm's setting that [gripper] max_width fills in
+#: (:meth:`RobotConfig.device_settings`); never given in [arm] itself.
+SIM_GRIP_WIDTH_SETTING = "max_grip_width"
 
 
 @dataclass(frozen=True)
@@ -106,6 +115,18 @@ class RobotConfig:
     def backend(self, kind: str) -> str:
         """The backend name of one device."""
         return str(self.devices[kind]["backend"])
+
+    def operation_timeouts(self, kind: str) -> dict[str, float]:
+        """The seconds per operation the ``timeouts`` setting of device ``kind`` gives."""
+        return {key: float(value) for key, value in self.devices[kind].get("timeouts", {}).items()}
+
+    def device_settings(self) -> dict[str, dict[str, Any]]:
+        """The device sections as the backends get them: a simulated arm's hand is the
+        ``[gripper]`` one (its ``max_width`` is the widest thing the fingers close on)."""
+        settings = {kind: dict(section) for kind, section in self.devices.items()}
+        if self.backend("arm") == "sim":
+            settings["arm"][SIM_GRIP_WIDTH_SETTING] = self.gripper.max_width
+        return settings
 
     @property
     def simulated(self) -> bool:
@@ -221,6 +242,24 @@ def _check_device_settings(kind: str, section: Mapping[str, Any], where: str) ->
         ):
             raise ConfigError(
                 f"{where}: [{kind}] {key} must be a non-negative integer, got {value!r}"
+            )
+        if key in DEVICE_TIMEOUT_SETTINGS:
+            _check_timeouts(kind, key, value, where)
+        if key == SIM_GRIP_WIDTH_SETTING:
+            raise ConfigError(f"{where}: [{kind}] {key}: the hand's width is [gripper] max_width")
+
+
+def _check_timeouts(kind: str, key: str, value: Any, where: str) -> None:
+    """A table of operation = seconds > 0 (the backend checks the operations' names)."""
+    if not isinstance(value, Mapping):
+        raise ConfigError(
+            f"{where}: [{kind}] {key} must be a table of operation = seconds, got {value!r}"
+        )
+    for operation, seconds in value.items():
+        if not _is_number(seconds) or not seconds > 0:
+            raise ConfigError(
+                f"{where}: [{kind}] {key}: {operation} must be a positive number of seconds, "
+                f"got {seconds!r}"
             )
 
 

@@ -70,7 +70,8 @@ from scorers.errors import ConfigError, MacgyverError
 
 T = TypeVar("T")
 
-#: Widest object cross-section the Panda's fingers close on (m; they open 80 mm).
+#: Widest object cross-section the Panda's fingers close on (m; they open 80 mm), unless
+#: the robot configuration's [gripper] max_width says otherwise (``max_grip_width``).
 MAX_GRIP_WIDTH = 0.075
 #: Lowest grasp point above the table (m) for objects at least THICK_OBJECT tall: the
 #: finger pads must not scrape the table; thinner objects are grasped lower, at
@@ -156,12 +157,24 @@ def _horizontal(vector: np.ndarray) -> np.ndarray:
 class SimArm(SimDevice):
     """An :class:`~drivers.arm.protocol.Arm` driving the simulated Panda (module docstring)."""
 
-    def __init__(self, session: SimSession, *, name: str = "arm", speed: float = 0.5) -> None:
+    def __init__(
+        self,
+        session: SimSession,
+        *,
+        name: str = "arm",
+        speed: float = 0.5,
+        max_grip_width: float = MAX_GRIP_WIDTH,
+    ) -> None:
         from sim.arm import PandaArm
 
         if not speed > 0:
             raise ConfigError(f"[arm] backend 'sim': speed must be > 0 m/s, got {speed}")
+        if not max_grip_width > 0:
+            raise ConfigError(
+                f"[arm] backend 'sim': the grip width must be > 0 m, got {max_grip_width}"
+            )
         super().__init__(session, name=name)
+        self._max_grip_width = max_grip_width
         world = session.world
         self._panda = PandaArm(
             world.client, world.panda, time_step=world.time_step, step=self._step, speed=speed
@@ -371,7 +384,7 @@ class SimArm(SimDevice):
             for order, fraction in enumerate(fractions):
                 position = low + fraction * length if tail_first else high - fraction * length
                 band = local[np.abs(local[:, along] - position) < 0.008]
-                if len(band) < 8 or np.ptp(band[:, across]) > MAX_GRIP_WIDTH:
+                if len(band) < 8 or np.ptp(band[:, across]) > self._max_grip_width:
                     continue
                 point = np.zeros(3)
                 point[along] = position
@@ -385,7 +398,7 @@ class SimArm(SimDevice):
         if not grips:
             raise GraspFailed(
                 target=obj.name,
-                detail=f"no part of it is narrower than the {MAX_GRIP_WIDTH * 1000:.0f} mm the "
+                detail=f"no part of it is narrower than the {self._max_grip_width * 1000:.0f} mm the "
                 "fingers close on",
             )
         grips.sort(key=lambda item: (item[2], item[0], item[1], item[3]))
@@ -955,6 +968,13 @@ class SimArm(SimDevice):
 
 def create(settings: Mapping[str, Any], shared: SharedResources) -> SimArm:
     """The registry's factory for the "sim" arm backend."""
-    checked = check_settings("arm", "sim", settings, allowed=("name", "speed", *WORLD_SETTINGS))
+    checked = check_settings(
+        "arm", "sim", settings, allowed=("name", "speed", "max_grip_width", *WORLD_SETTINGS)
+    )
     session = shared_session(checked, shared, where="[arm] backend 'sim'")
-    return SimArm(session, name=checked.get("name", "arm"), speed=float(checked.get("speed", 0.5)))
+    return SimArm(
+        session,
+        name=checked.get("name", "arm"),
+        speed=float(checked.get("speed", 0.5)),
+        max_grip_width=float(checked.get("max_grip_width", MAX_GRIP_WIDTH)),
+    )

@@ -285,13 +285,12 @@ def teardown(devices: SimDevices, *, timeouts: Any) -> None:
 def run_scene(spec: SceneSpec, *, models: Any) -> SceneResult:
     """Build the world of ``spec``, observe, rank, and validate up to ``spec.limit``."""
     from drivers.sim_world import SimSession, SimWorldSettings
-    from executive.assembly import make_ranker
+    from executive.assembly import make_ranker, tree_timeouts
     from executive.config import robot_config
-    from executive.trees.macgyver import Timeouts
 
     started = time.perf_counter()
     config = robot_config("sim")  # the run's default robot
-    timeouts = Timeouts()
+    timeouts = tree_timeouts(config)
     session = SimSession(SimWorldSettings(action=spec.action, objects=spec.objects, seed=spec.seed))
     devices = SimDevices(session)
     try:
@@ -365,6 +364,7 @@ def validate_known(
         score=0.0,
         attachment=attachment,  # type: ignore[arg-type]
     )
-    from executive.trees.macgyver import Timeouts
+    from executive.assembly import tree_timeouts
+    from executive.config import robot_config
 
-    return try_candidate(devices, entry, refs, action, timeouts=Timeouts())
+    return try_candidate(devices, entry, refs, action, timeouts=tree_timeouts(robot_config("sim")))

@@ -92,7 +92,7 @@ def choose_constructions(
 
 def run_training_scene(spec: TrainingScene, *, models: Any, out_dir: Path) -> dict[str, Any]:
     """Observe, rank and try ``spec``'s candidates; write the points; return the record."""
-    from executive.assembly import make_ranker
+    from executive.assembly import make_ranker, tree_timeouts
     from executive.bench.sim_trials import (
         SceneSession,
         SimDevices,
@@ -101,14 +101,13 @@ def run_training_scene(spec: TrainingScene, *, models: Any, out_dir: Path) -> di
         try_candidate,
     )
     from executive.config import robot_config
-    from executive.trees.macgyver import Timeouts
     from sim.scenes import make_scene
 
     started = time.perf_counter()
     scene = make_scene(spec.action, spec.objects, spec.seed, substitute=spec.substitute)
     devices = SimDevices(SceneSession(scene, seed=spec.seed))
     config = robot_config("sim")  # the run's default robot
-    timeouts = Timeouts()
+    timeouts = tree_timeouts(config)
     try:
         observations, warnings = observe(devices, timeouts=timeouts)
         ranker = make_ranker(models, config)

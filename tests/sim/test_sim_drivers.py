@@ -326,6 +326,19 @@ def test_the_open_hand_test_sees_neighbours_above_the_fingertips_only() -> None:
     assert not _hand_hits(np.empty((0, 3)), grip, closing)
 
 
+def test_the_configured_hand_decides_what_the_simulated_arm_can_grasp() -> None:
+    """[gripper] max_width is the simulated hand's too: 2 mm fingers hold no screwdriver."""
+    settings = robot_config("sim", {"gripper": {"max_width": 0.002}}).device_settings()
+    settings["arm"]["scene"] = SCENE
+    built = create_devices(settings)
+    built.connect()
+    try:
+        with pytest.raises(GraspFailed, match="narrower than the 2 mm"):
+            wait(built.arm.pick(target=ObjectRef("screwdriver_long")), timeout=60)
+    finally:
+        built.close()
+
+
 @pytest.mark.slow
 def test_a_pick_among_close_neighbours_takes_a_grip_the_hand_fits() -> None:
     """screw seed 0: coin_large's first grip by preference puts a finger on a neighbour (the
