@@ -35,7 +35,7 @@ sys.path[:] = [entry for entry in sys.path if Path(entry or ".").resolve() != _H
 from executive.assembly import RUN_ACTIONS  # noqa: E402
 from executive.commands import run as run_command  # noqa: E402
 from executive.output import Output  # noqa: E402
-from scorers.errors import MacgyverError  # noqa: E402
+from macgyver.errors import MacgyverError  # noqa: E402
 
 TARGET_SUCCESS = 0.9
 TARGET_ATTEMPTS = 3.0

@@ -32,7 +32,8 @@ from drivers.zenoh_common.codec import (
     encode_request,
     error_from_wire,
 )
-from scorers.errors import ConfigError, MacgyverError
+from macgyver.errors import MacgyverError
+from scorers.errors import ConfigError
 
 T = TypeVar("T")
 _log = logging.getLogger(__name__)

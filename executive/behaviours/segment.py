@@ -24,8 +24,8 @@ from drivers.camera.protocol import CameraFrame
 from drivers.errors import DeviceFault
 from drivers.jobs import Job, ThreadJob
 from executive import blackboard as bb
-from executive.behaviours.device_steps import DeviceSteps, Step
-from scorers.errors import MacgyverError
+from executive.behaviours.device_steps import JobSteps, Step
+from macgyver.errors import MacgyverError
 
 if TYPE_CHECKING:
     from scorers.segmentation import SegmentationParams
@@ -72,7 +72,7 @@ class TabletopSegmenter:
 segment_workspace: Segmenter = TabletopSegmenter()
 
 
-class Segment(DeviceSteps):
+class Segment(JobSteps):
     """Capture a frame, segment it, write ``segments``; FAILURE when the table is empty.
 
     - ``setup(devices=...)``: keeps the devices (it uses the camera).

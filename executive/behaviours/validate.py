@@ -13,11 +13,11 @@ from py_trees.common import Status
 from drivers.arm.protocol import ActionOutcome
 from drivers.errors import DeviceFault
 from executive import blackboard as bb
-from executive.behaviours.device_steps import DeviceSteps, Step
-from scorers.errors import MacgyverError
+from executive.behaviours.device_steps import JobSteps, Step
+from macgyver.errors import MacgyverError
 
 
-class Validate(DeviceSteps):
+class Validate(JobSteps):
     """Execute ``action`` with ``candidate``'s tool; write ``attempt_outcome``.
 
     - ``setup(devices=...)``: keeps the devices (it uses the arm).

@@ -23,7 +23,7 @@ from drivers.arm.protocol import ObjectRef
 from drivers.jobs import Job, wait
 from drivers.sim_world import SimSession as SimSessionBase
 from executive import blackboard as bb
-from scorers.errors import MacgyverError
+from macgyver.errors import MacgyverError
 
 #: Scan tries per object before it is left out (the tree's Retry: 1 + scan_retries).
 SCAN_TRIES = 3
