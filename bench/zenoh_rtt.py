@@ -37,7 +37,7 @@ from drivers.zenoh_common.link import RemoteJob
 from drivers.zenoh_common.node import DeviceNode
 from drivers.zenoh_common.options import ZenohOptions
 from drivers.zenoh_common.session import open_session
-from scorers.segmentation import CameraIntrinsics, RGBDFrame
+from scorers.rgbd import CameraIntrinsics, RGBDFrame
 
 ROBOT = "bench"
 WARMUP = 5

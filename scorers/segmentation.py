@@ -30,7 +30,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from scorers.errors import ConfigError, InputError
-from scorers.rgbd import CameraIntrinsics, RGBDFrame  # noqa: F401  (moved; re-export until tests/hil/test_zenoh_codec.py, tests/hil/test_zenoh_devices.py and bench/zenoh_rtt.py are updated)
+from scorers.rgbd import RGBDFrame
 
 # Slack (m) on the table-hull test so that points on the hull's edge count as inside.
 _HULL_SLACK = 1e-9

@@ -65,7 +65,7 @@ from drivers.zenoh_common.codec import (
 from drivers.zenoh_common.options import ZenohOptions, build_config, options_from_settings
 from executive.zenoh_flags import add_zenoh_flags, options_from_args
 from scorers.errors import ConfigError
-from scorers.segmentation import CameraIntrinsics, RGBDFrame
+from scorers.rgbd import CameraIntrinsics, RGBDFrame
 
 ENVELOPE = {"schema": SCHEMA, "kind": "reply", "request_id": "r1", "operation": "scan"}
 

@@ -51,7 +51,7 @@ from executive import blackboard as bb
 from executive.trees.macgyver import Timeouts, create_macgyver_tree
 from executive.trees.run_loop import Run, RunReport
 from scorers.errors import ConfigError
-from scorers.segmentation import CameraIntrinsics, RGBDFrame
+from scorers.rgbd import CameraIntrinsics, RGBDFrame
 from tests import ports
 from tests.tree import FakeCandidate, ScriptedRanker
 
