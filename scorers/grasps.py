@@ -274,6 +274,22 @@ class GraspSites:
     centres: np.ndarray
     widths: np.ndarray
 
+    def joined(self, other: GraspSites) -> GraspSites:
+        """Both sets of sites in one (this one's first)."""
+        return GraspSites(
+            np.concatenate([self.centres, other.centres]),
+            np.concatenate([self.widths, other.widths]),
+        )
+
+
+def _sites(clusters: list[GraspCluster]) -> GraspSites:
+    if not clusters:
+        return GraspSites(np.zeros((0, 3)), np.zeros(0))
+    return GraspSites(
+        np.stack([cluster.center for cluster in clusters]),
+        np.array([cluster.width for cluster in clusters]),
+    )
+
 
 def grasp_sites(
     points: np.ndarray, *, seed: int = 0, hand: HandGeometry | None = None
@@ -284,13 +300,14 @@ def grasp_sites(
     layer of points (an edge seen side-on) hold nothing a real gripper could feel.
     """
     grasps = antipodal_grasps(grasp_candidates(points, hand=hand, seed=seed))
-    clusters = cluster_grasps([grasp for grasp in grasps if grasp.width >= MIN_GRASP_WIDTH])
-    if not clusters:
-        return GraspSites(np.zeros((0, 3)), np.zeros(0))
-    return GraspSites(
-        np.stack([cluster.center for cluster in clusters]),
-        np.array([cluster.width for cluster in clusters]),
-    )
+    return _sites(cluster_grasps([grasp for grasp in grasps if grasp.width >= MIN_GRASP_WIDTH]))
+
+
+def rim_sites(
+    points: np.ndarray, up: np.ndarray, *, seed: int = 0, hand: HandGeometry | None = None
+) -> GraspSites:
+    """The rim grasp clusters of an open hollow object (none for anything else)."""
+    return _sites(cluster_grasps(rim_grasps(points, up, hand=hand, seed=seed)))
 
 
 def grasp_points(
@@ -307,3 +324,128 @@ def _checked(points: np.ndarray) -> np.ndarray:
     if not np.isfinite(points).all():
         raise InputError("grasp search: the cloud contains NaN or infinite values")
     return points
+
+
+@dataclass(frozen=True)
+class RimSearch:
+    """Parameters of the rim search (metres, degrees): see :func:`rim_grasps`.
+
+    ``top_radius``: no point within this horizontal distance may stand higher than a
+    rim point by more than ``top_tolerance``; ``wall_radius``: the neighbourhood whose
+    normals give the wall's; ``max_tilt_deg``: the wall's normal at most this far from
+    horizontal; ``gap``: the free space each finger needs beside the wall, whose
+    unseen thickness it also covers; ``bite``: how far down the fingers slide over the
+    wall (GPG's initial bite); ``min_wall_points``: the wall must carry at least this
+    many points within the bite, and reach at least ``wall_reach`` of it down.
+    """
+
+    n_samples: int = 60
+    top_radius: float = 0.02
+    top_tolerance: float = 0.002
+    wall_radius: float = 0.01
+    max_tilt_deg: float = 45.0
+    gap: float = 0.003
+    bite: float = 0.01
+    min_wall_points: int = 6
+    wall_reach: float = 0.7
+
+
+def rim_grasps(
+    points: np.ndarray,
+    up: np.ndarray,
+    *,
+    hand: HandGeometry | None = None,
+    search: RimSearch | None = None,
+    seed: int = 0,
+) -> list[Grasp]:
+    """Grasps on the rim of an open hollow object (a bowl, a cup, a bin), from above.
+
+    A single view sees one side of a thin wall, so two-sided contacts never show there
+    and the antipodal search finds nothing a pair of pliers could take. A rim grasp is
+    placed instead where the evidence says the wall is thin and open on both sides:
+
+    - the point is a local top (nothing near it stands higher);
+    - the wall there is steep (its normal near horizontal) and goes on down below the
+      rim for most of the fingers' bite (a coin's or a plate's edge does not);
+    - on both sides of the wall, from just above the rim down to the bite, the space a
+      finger takes (``gap`` to ``gap + finger width`` off the wall, one finger height
+      along the rim) holds no point. A solid (a box's edge, a coin, a ball) has its own
+      top face or its body there, so it gives none.
+
+    The fingers close across the wall (``closing`` = the wall's normal) after
+    approaching down along it; ``width`` is the gap the jaws must open to pass around
+    the wall. ``up`` is the table's normal in the cloud's frame.
+    """
+    hand, search = hand or HandGeometry(), search or RimSearch()
+    points = _checked(points)
+    up = _unit(up)
+    rng = np.random.default_rng(seed)
+    if len(points) > GraspSearch.max_points:
+        points = points[rng.choice(len(points), GraspSearch.max_points, replace=False)]
+    normals = estimate_normals(points, neighbours=GraspSearch.normal_neighbours)
+    tree = cKDTree(points)
+    heights = points @ up
+    flat = points - np.outer(heights, up)
+    flat_tree = cKDTree(flat)
+    centre = flat.mean(axis=0)
+    steep = np.flatnonzero(np.abs(normals @ up) <= np.sin(np.radians(search.max_tilt_deg)))
+    around = flat_tree.query_ball_point(flat[steep], search.top_radius)
+    highest = np.array([heights[near].max() for near in around])
+    tops = steep[highest <= heights[steep] + search.top_tolerance]
+    grasps: list[Grasp] = []
+    for index in rng.permutation(tops):
+        grasp = _rim_grasp(index, points, normals, tree, up, centre, hand, search)
+        if grasp is not None:
+            grasps.append(grasp)
+        if len(grasps) >= search.n_samples:
+            break
+    return grasps
+
+
+def _rim_grasp(
+    index: int,
+    points: np.ndarray,
+    normals: np.ndarray,
+    tree: cKDTree,
+    up: np.ndarray,
+    centre: np.ndarray,
+    hand: HandGeometry,
+    search: RimSearch,
+) -> Grasp | None:
+    """The rim grasp at ``points[index]``, or None where the evidence is missing."""
+    rim = points[index]
+    frame = local_frame(normals[tree.query_ball_point(rim, search.wall_radius)])
+    if frame is None:
+        return None
+    normal = frame[0]
+    if abs(normal @ up) > np.sin(np.radians(search.max_tilt_deg)):
+        return None
+    outward = rim - (rim @ up) * up - centre
+    normal = normal if normal @ outward >= 0 else -normal
+    approach = _unit(-up - (-up @ normal) * normal)
+    axis = np.cross(approach, normal)
+    near = points[tree.query_ball_point(rim, hand.aperture)] - rim
+    down, off, along = near @ approach, near @ normal, near @ axis
+    beside = (np.abs(along) <= hand.height / 2) & (down >= -search.gap) & (down <= search.bite)
+    finger = (np.abs(off) >= search.gap) & (np.abs(off) <= search.gap + hand.finger_width)
+    wall = beside & (np.abs(off) < search.gap) & (down > 0)
+    if (beside & finger).any() or wall.sum() < search.min_wall_points:
+        return None
+    if down[wall].max() < search.wall_reach * search.bite:
+        return None  # an edge (a coin's, a plate's), not a wall the fingers can slide down
+    return Grasp(
+        position=rim + approach * float(np.median(down[wall])),
+        approach=approach,
+        closing=normal,
+        axis=axis,
+        width=2.0 * search.gap,
+        antipodal=2,
+    )
+
+
+def _unit(vector: np.ndarray) -> np.ndarray:
+    vector = np.asarray(vector, dtype=np.float64)
+    norm = np.linalg.norm(vector)
+    if vector.shape != (3,) or not np.isfinite(vector).all() or norm == 0:
+        raise InputError(f"expected a finite non-zero 3-vector, got {vector!r}")
+    return vector / norm

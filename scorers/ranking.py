@@ -40,7 +40,7 @@ from scorers.attachment import (
 from scorers.choices import Choice
 from scorers.errors import ConfigError, InputError
 from scorers.graspability import Gripper, graspability, with_footprint
-from scorers.grasps import grasp_sites
+from scorers.grasps import grasp_sites, rim_sites
 from scorers.objectives import phi_cons, phi_cons_joint, phi_shape_independent, phi_subs
 
 N_WAVELENGTHS = 331
@@ -86,6 +86,10 @@ class ScoringModels:
     part_shape: PartShapeScorer
     canonical_tool: CanonicalToolFunction
     features: FeatureFunction
+    #: With sim-domain shape scorers: the ToolWeb part classifiers, whose independent
+    #: shape term is averaged with the sim model's for constructions (see
+    #: :func:`construction_shape`); None: the part scorers above alone.
+    toolweb_parts: PartShapeScorer | None = None
 
     @classmethod
     def load(
@@ -110,9 +114,10 @@ class ScoringModels:
             return CanonicalTool.from_cloud(record.points, action=action, head_mask=record.head)
 
         sim_path = _sim_model_path(shape)
+        toolweb_parts = shape_module.PartShapeModel.load()
         if shape == "toolweb":
             joint_shape = shape_module.JointShapeModel.load()
-            part_shape = shape_module.PartShapeModel.load()
+            part_shape, toolweb_parts = toolweb_parts, None
 
             def features(points: np.ndarray) -> np.ndarray:
                 return esf_module.esf(points, seed=esf_seed)
@@ -134,6 +139,7 @@ class ScoringModels:
             part_shape=part_shape,
             canonical_tool=canonical,
             features=features,
+            toolweb_parts=toolweb_parts,
         )
 
 
@@ -246,6 +252,9 @@ class ObjectScores:
     p_part: np.ndarray | None = None
     p_handle: np.ndarray | None = None
     pierceable: np.ndarray | None = None
+    #: The ToolWeb part classifiers' p_part and p_handle, when they are averaged in.
+    toolweb_p_part: np.ndarray | None = None
+    toolweb_p_handle: np.ndarray | None = None
 
 
 def object_features(
@@ -287,6 +296,13 @@ def score_objects(
     if parts:
         p_part = np.asarray(models.part_shape.p_part(esf, action), dtype=np.float64)
         p_handle = np.asarray(models.part_shape.p_handle(esf, action), dtype=np.float64)
+    toolweb_part = toolweb_handle = None
+    toolweb = _toolweb_parts(models, action) if parts else None
+    if toolweb is not None:
+        from scorers.shape import ESF_SIZE  # a sim descriptor starts with the ESF
+
+        toolweb_part = np.asarray(toolweb.p_part(esf[:, :ESF_SIZE], action), dtype=np.float64)
+        toolweb_handle = np.asarray(toolweb.p_handle(esf[:, :ESF_SIZE], action), dtype=np.float64)
     return ObjectScores(
         esf=esf,
         phi_shape=np.asarray(models.joint_shape.phi_shape(esf, action), dtype=np.float64),
@@ -294,7 +310,20 @@ def score_objects(
         p_part=p_part,
         p_handle=p_handle,
         pierceable=pierceable,
+        toolweb_p_part=toolweb_part,
+        toolweb_p_handle=toolweb_handle,
     )
+
+
+def _toolweb_parts(models: ScoringModels, action: str) -> PartShapeScorer | None:
+    """The ToolWeb part classifiers to average in for ``action``, if any: only beside
+    another domain's part scorers, and only where they are trusted (enough held-out
+    positive tools, see :meth:`scorers.shape.PartShapeModel.trusted`)."""
+    toolweb = models.toolweb_parts
+    if toolweb is None:
+        return None
+    trusted = getattr(toolweb, "trusted", None)
+    return toolweb if trusted is None or trusted(action) else None
 
 
 def with_known_materials(
@@ -351,7 +380,9 @@ def _geometries(
     With ``up`` (the clouds are views of objects lying on a table), the grasp search
     runs on the cloud closed by its footprint at its lowest level: a view from above
     never sees an object's underside, and jaws closing top to bottom would otherwise
-    measure only its top face.
+    measure only its top face. The rims of open hollow objects (bowls, cups) are then
+    grasp sites too (:func:`scorers.grasps.rim_sites`): one view never shows both sides
+    of a thin wall, so the antipodal search alone finds no place there for the jaws.
     """
     graspers = {index for index, obj in enumerate(objects) if obj.capabilities.grasps}
     geometries = []
@@ -363,9 +394,11 @@ def _geometries(
         if len(points) > GEOMETRY_POINTS:
             points = points[rng.choice(len(points), GEOMETRY_POINTS, replace=False)]
         sites = None
-        if held:
-            searched = obj.points if up is None else with_footprint(obj.points, np.asarray(up))
-            sites = grasp_sites(searched, seed=seed)
+        if held and up is None:
+            sites = grasp_sites(obj.points, seed=seed)
+        elif held:
+            closed = with_footprint(obj.points, np.asarray(up))
+            sites = grasp_sites(closed, seed=seed).joined(rim_sites(obj.points, up, seed=seed))
         geometries.append(
             PartGeometry(
                 name=obj.name,
@@ -521,9 +554,28 @@ def _constructions(
         shape = _joint_composite_shape(action, tuples, placements, models)
         objective = phi_cons(shape, material, attachment)
     else:
-        shape = phi_shape_independent(scores.p_part[tuples[:, 0]], scores.p_handle[tuples[:, 1:]])
+        shape = construction_shape(scores, tuples)
         objective = phi_cons(shape, material, attachment)
     return _Scored("construction", tuples, objective, shape, material, attachment, found)
+
+
+def construction_shape(scores: ObjectScores, tuples: np.ndarray) -> np.ndarray:
+    """The independent shape term p(part) prod p(handle) of every construction.
+
+    With the ToolWeb part classifiers beside sim-domain ones, the mean of the two
+    models' terms: the sim model knows the simulator's physics but only the objects
+    of its trials, the ToolWeb classifiers never saw a simulated object but know
+    hundreds of real tools. Held out by object on the simulator's training trials
+    (8 folds) the mean ranks constructions better than either alone (AUC 0.823
+    against 0.767 for the sim model and 0.605 for ToolWeb; scoop 0.915 against 0.615).
+    """
+    shape = phi_shape_independent(scores.p_part[tuples[:, 0]], scores.p_handle[tuples[:, 1:]])
+    if scores.toolweb_p_part is None or len(tuples) == 0:
+        return shape
+    toolweb = phi_shape_independent(
+        scores.toolweb_p_part[tuples[:, 0]], scores.toolweb_p_handle[tuples[:, 1:]]
+    )
+    return 0.5 * (shape + toolweb)
 
 
 def parts_trusted(models: ScoringModels, action: str) -> bool:
