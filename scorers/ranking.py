@@ -470,6 +470,7 @@ def rank_candidates(
     seed: int = 0,
     features: Mapping[str, np.ndarray] | None = None,
     gripper: Gripper | None = None,
+    up: tuple[float, float, float] | None = None,
 ) -> list[Candidate]:
     """Score every candidate of ``mode`` and return them best first.
 
@@ -477,7 +478,9 @@ def rank_candidates(
     objective; candidates scored -inf follow with ``feasible=False``. ``features``
     may hold precomputed ESF per object name. With a ``gripper`` (and clouds in a frame
     whose ``gripper.up`` is the table's normal), a candidate whose held object the
-    gripper cannot hold is infeasible too, and says why.
+    gripper cannot hold is infeasible too, and says why. ``up`` (default: the
+    gripper's) is the table's normal in the clouds' frame: with it the grasp search
+    closes each view by its footprint and looks for rims (see :func:`_geometries`).
     """
     check_action(action)
     mode, strategy = Mode.parse(mode), Strategy.parse(strategy)
@@ -498,7 +501,8 @@ def rank_candidates(
     if mode is not Mode.CONSTRUCTION:
         groups.append(_substitutes(scores))
     if constructions:
-        up = None if gripper is None else gripper.up
+        if up is None and gripper is not None:
+            up = gripper.up
         groups.append(
             _constructions(action, objects, models, scores, strategy, m=m, seed=seed, up=up)
         )

@@ -8,6 +8,8 @@ them; z is the table's normal.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -145,3 +147,40 @@ def _pliers() -> np.ndarray:
     rng = np.random.default_rng(3)
     points = rng.uniform(-0.5, 0.5, (1500, 3)) * np.array([0.2, 0.02, 0.015])
     return points + np.array([0.3, 0.0, 0.0075])
+
+
+def test_rank_up_flag_lets_pliers_hold_a_bowl_by_its_rim(tmp_path, monkeypatch, capsys):
+    """``executive rank --up``: the clouds' table normal, here tilted as a camera frame."""
+    from scipy.spatial.transform import Rotation
+
+    from scorers.io.ply import write_ply
+    from tests.test_rank_cli import run_rank, write_scio
+
+    turn = Rotation.from_euler("x", 120, degrees=True)  # world -> a camera-like frame
+    folder = tmp_path / "scene"
+    folder.mkdir()
+    write_ply(folder / "bowl.ply", turn.apply(bowl()))
+    write_ply(folder / "pliers.ply", turn.apply(_pliers()))
+    write_scio(folder / "scans.csv", [("bowl", spectrum(0.8)[0]), ("pliers", spectrum(0.5)[0])])
+    (folder / "capabilities.json").write_text('{"pliers": {"grasps": true}}')
+    up = ",".join(f"{v:.6f}" for v in turn.apply(UP))
+    argv = ["--action", "hit", "--objects", str(folder), "--mode", "construction"]
+
+    def bowl_in_pliers(extra):
+        code, out = run_rank(monkeypatch, capsys, argv + extra)
+        assert code == 0
+        ranking = json.loads(out)["ranking"]
+        return next(row for row in ranking if row["objects"] == ["bowl", "pliers"])
+
+    assert not bowl_in_pliers([])["feasible"]
+    held = bowl_in_pliers(["--up", up])
+    assert held["feasible"] and held["attachment_type"] == "grasp"
+
+
+@pytest.mark.parametrize("bad", ["0,0,0", "1,2", "a,b,c", "nan,0,1"])
+def test_rank_up_flag_rejects_a_bad_vector(bad, tmp_path, monkeypatch, capsys):
+    from tests.test_rank_cli import run_rank
+
+    with pytest.raises(SystemExit):
+        run_rank(monkeypatch, capsys, ["--action", "hit", "--objects", str(tmp_path), "--up", bad])
+    assert "--up" in capsys.readouterr().err

@@ -8,6 +8,7 @@ the clouds, and optionally a capabilities JSON, then prints the top of the ranki
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -89,11 +90,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"{MAX_OBJECT_EXTENT:g} m across is an error",
     )
     parser.add_argument(
+        "--up",
+        type=unit_vector,
+        metavar="X,Y,Z",
+        help="the table's normal in the clouds' frame (e.g. from the camera's pose): the "
+        "grasp search then closes each view by its unseen underside and finds the rims "
+        "of bowls and cups (default: unknown, neither)",
+    )
+    parser.add_argument(
         "--known-materials",
         action="store_true",
         help="score each object with the SCiO export's Material column instead of the "
         "predicted material (a capabilities file's 'material' entry wins over both)",
     )
+
+
+def unit_vector(text: str) -> tuple[float, float, float]:
+    """ "X,Y,Z" -> a unit 3-vector; argparse reports a bad one naming the flag."""
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        values = []
+    norm = math.hypot(*values) if len(values) == 3 else 0.0
+    if len(values) != 3 or not math.isfinite(norm) or norm == 0.0:
+        raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z not all 0, got {text!r}")
+    x, y, z = (value / norm for value in values)
+    return (x, y, z)
 
 
 def load_models(seed: int) -> ScoringModels:
@@ -130,6 +152,7 @@ def run(args: argparse.Namespace, out: Output) -> int:
         models=models,
         seed=args.seed,
         features=features,
+        up=getattr(args, "up", None),
     )
     if out.json_mode:
         document = ranking_json(action, args.mode, args.strategy, len(objects), ranking)
