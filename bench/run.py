@@ -117,7 +117,7 @@ class HeldOutModels:
         used_subs, used_cons = self.trials.uses(names)
         model = trainer.fit(self.trials.subset(~used_subs, ~used_cons), seed=0)
         folder = self.folder / f"{action}-{seed}"
-        card = {"held_out": sorted(names)}
+        card = {"held_out": sorted(names), "support": model.card["support"]}
         modelio.save_model(MODEL_NAME, payload(model.network, model.scaler), card, folder)
         return str(folder)
 

@@ -86,10 +86,6 @@ class ScoringModels:
     part_shape: PartShapeScorer
     canonical_tool: CanonicalToolFunction
     features: FeatureFunction
-    #: With sim-domain shape scorers: the ToolWeb part classifiers, whose independent
-    #: shape term is averaged with the sim model's for constructions (see
-    #: :func:`construction_shape`); None: the part scorers above alone.
-    toolweb_parts: PartShapeScorer | None = None
 
     @classmethod
     def load(
@@ -114,17 +110,20 @@ class ScoringModels:
             return CanonicalTool.from_cloud(record.points, action=action, head_mask=record.head)
 
         sim_path = _sim_model_path(shape)
-        toolweb_parts = shape_module.PartShapeModel.load()
         if shape == "toolweb":
             joint_shape = shape_module.JointShapeModel.load()
-            part_shape, toolweb_parts = toolweb_parts, None
+            part_shape = shape_module.PartShapeModel.load()
 
             def features(points: np.ndarray) -> np.ndarray:
                 return esf_module.esf(points, seed=esf_seed)
         else:
-            from scorers.sim_shape import SimShapeModel, descriptor
+            from scorers.sim_shape import SimShapeModel, WithToolwebFallback, descriptor
 
-            joint_shape = part_shape = SimShapeModel.load(sim_path)
+            joint_shape = part_shape = WithToolwebFallback(
+                SimShapeModel.load(sim_path),
+                shape_module.JointShapeModel.load(),
+                shape_module.PartShapeModel.load(),
+            )
 
             def features(points: np.ndarray) -> np.ndarray:
                 return descriptor(points, esf_seed=esf_seed)
@@ -139,7 +138,6 @@ class ScoringModels:
             part_shape=part_shape,
             canonical_tool=canonical,
             features=features,
-            toolweb_parts=toolweb_parts,
         )
 
 
@@ -252,9 +250,6 @@ class ObjectScores:
     p_part: np.ndarray | None = None
     p_handle: np.ndarray | None = None
     pierceable: np.ndarray | None = None
-    #: The ToolWeb part classifiers' p_part and p_handle, when they are averaged in.
-    toolweb_p_part: np.ndarray | None = None
-    toolweb_p_handle: np.ndarray | None = None
 
 
 def object_features(
@@ -296,13 +291,6 @@ def score_objects(
     if parts:
         p_part = np.asarray(models.part_shape.p_part(esf, action), dtype=np.float64)
         p_handle = np.asarray(models.part_shape.p_handle(esf, action), dtype=np.float64)
-    toolweb_part = toolweb_handle = None
-    toolweb = _toolweb_parts(models, action) if parts else None
-    if toolweb is not None:
-        from scorers.shape import ESF_SIZE  # a sim descriptor starts with the ESF
-
-        toolweb_part = np.asarray(toolweb.p_part(esf[:, :ESF_SIZE], action), dtype=np.float64)
-        toolweb_handle = np.asarray(toolweb.p_handle(esf[:, :ESF_SIZE], action), dtype=np.float64)
     return ObjectScores(
         esf=esf,
         phi_shape=np.asarray(models.joint_shape.phi_shape(esf, action), dtype=np.float64),
@@ -310,20 +298,7 @@ def score_objects(
         p_part=p_part,
         p_handle=p_handle,
         pierceable=pierceable,
-        toolweb_p_part=toolweb_part,
-        toolweb_p_handle=toolweb_handle,
     )
-
-
-def _toolweb_parts(models: ScoringModels, action: str) -> PartShapeScorer | None:
-    """The ToolWeb part classifiers to average in for ``action``, if any: only beside
-    another domain's part scorers, and only where they are trusted (enough held-out
-    positive tools, see :meth:`scorers.shape.PartShapeModel.trusted`)."""
-    toolweb = models.toolweb_parts
-    if toolweb is None:
-        return None
-    trusted = getattr(toolweb, "trusted", None)
-    return toolweb if trusted is None or trusted(action) else None
 
 
 def with_known_materials(
@@ -558,28 +533,9 @@ def _constructions(
         shape = _joint_composite_shape(action, tuples, placements, models)
         objective = phi_cons(shape, material, attachment)
     else:
-        shape = construction_shape(scores, tuples)
+        shape = phi_shape_independent(scores.p_part[tuples[:, 0]], scores.p_handle[tuples[:, 1:]])
         objective = phi_cons(shape, material, attachment)
     return _Scored("construction", tuples, objective, shape, material, attachment, found)
-
-
-def construction_shape(scores: ObjectScores, tuples: np.ndarray) -> np.ndarray:
-    """The independent shape term p(part) prod p(handle) of every construction.
-
-    With the ToolWeb part classifiers beside sim-domain ones, the mean of the two
-    models' terms: the sim model knows the simulator's physics but only the objects
-    of its trials, the ToolWeb classifiers never saw a simulated object but know
-    hundreds of real tools. Held out by object on the simulator's training trials
-    (8 folds) the mean ranks constructions better than either alone (AUC 0.823
-    against 0.767 for the sim model and 0.605 for ToolWeb; scoop 0.915 against 0.615).
-    """
-    shape = phi_shape_independent(scores.p_part[tuples[:, 0]], scores.p_handle[tuples[:, 1:]])
-    if scores.toolweb_p_part is None or len(tuples) == 0:
-        return shape
-    toolweb = phi_shape_independent(
-        scores.toolweb_p_part[tuples[:, 0]], scores.toolweb_p_handle[tuples[:, 1:]]
-    )
-    return 0.5 * (shape + toolweb)
 
 
 def parts_trusted(models: ScoringModels, action: str) -> bool:

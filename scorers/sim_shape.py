@@ -50,6 +50,10 @@ UP = np.array([0.0, 0.0, 1.0])
 EXTENT_PERCENTILES = (1.0, 99.0)
 #: Principal components of the ESF the network sees (beside the 3 extents).
 ESF_COMPONENTS = 8
+#: A (role, action) output is trusted once at least this many distinct objects worked in
+#: that role in the model's training trials (the ToolWeb part classifiers' rule: at least
+#: 5 positive tools); below it the ranking asks the ToolWeb networks instead.
+MIN_SUPPORT = 5
 
 
 def output_index(role: str, action: str) -> int:
@@ -172,6 +176,18 @@ class SimShapeModel:
     def probability(self, descriptors: np.ndarray, role: str, action: str) -> np.ndarray:
         return expit(self.logits(descriptors)[:, output_index(role, action)])
 
+    def support(self, role: str, action: str) -> int | None:
+        """How many distinct objects worked as ``role`` for ``action`` in the training
+        trials (None: the card does not say, as in models trained before it did)."""
+        output_index(role, action)
+        count = self.card.get("support", {}).get(role, {}).get(action)
+        return None if count is None else int(count)
+
+    def trusted_role(self, role: str, action: str) -> bool:
+        """Whether (role, action) learned from at least MIN_SUPPORT working objects."""
+        count = self.support(role, action)
+        return count is None or count >= MIN_SUPPORT
+
     def phi_shape(self, descriptors: np.ndarray, action: str) -> np.ndarray:
         """p(the object works as a substitute for ``action``)."""
         return self.probability(descriptors, "substitute", action)
@@ -185,6 +201,55 @@ class SimShapeModel:
         if action is None:
             raise InputError("the sim shape model's handle score depends on the action")
         return self.probability(descriptors, "handle", action)
+
+
+class WithToolwebFallback:
+    """The sim model where it learned from enough working objects, else the ToolWeb
+    networks (trained on real tools, never on a simulated object).
+
+    A sim model trained on few working objects of an action (scoop: one bowl did nearly
+    all the scooping in the training trials) has seen no other shape work, and a model
+    held out from that object has seen none at all. Where fewer than MIN_SUPPORT
+    distinct objects worked as substitutes for an action, its substitute scores give way
+    to the ToolWeb joint networks; where fewer worked as its action part, its part and
+    handle scores give way to the ToolWeb part classifiers (when those are trusted; else :func:`parts_trusted` says no
+    and the ranking scores the aligned composite with the joint networks). The ToolWeb
+    networks read the ESF, the first 640 values of a sim descriptor.
+    """
+
+    def __init__(self, sim: SimShapeModel, joint, parts) -> None:
+        self.sim, self.joint, self.parts = sim, joint, parts
+
+    def _parts_from_sim(self, action: str) -> bool:
+        # The action part is what makes a construction work for one action; handles are
+        # the same few graspable or magnetic sticks for every action, so their support
+        # says little about the action.
+        return self.sim.trusted_role("part", action)
+
+    def source(self, role: str, action: str) -> str:
+        """ "sim" or "toolweb": which model scores ``role`` ("substitute" or "construction")."""
+        if role == "substitute":
+            return "sim" if self.sim.trusted_role("substitute", action) else "toolweb"
+        return "sim" if self._parts_from_sim(action) else "toolweb"
+
+    def phi_shape(self, descriptors: np.ndarray, action: str) -> np.ndarray:
+        if self.source("substitute", action) == "sim":
+            return self.sim.phi_shape(descriptors, action)
+        return self.joint.phi_shape(np.asarray(descriptors)[:, :ESF_SIZE], action)
+
+    def p_part(self, descriptors: np.ndarray, action: str) -> np.ndarray:
+        if self._parts_from_sim(action):
+            return self.sim.p_part(descriptors, action)
+        return self.parts.p_part(np.asarray(descriptors)[:, :ESF_SIZE], action)
+
+    def p_handle(self, descriptors: np.ndarray, action: str | None = None) -> np.ndarray:
+        if action is not None and self._parts_from_sim(action):
+            return self.sim.p_handle(descriptors, action)
+        return self.parts.p_handle(np.asarray(descriptors)[:, :ESF_SIZE], action)
+
+    def trusted(self, action: str) -> bool:
+        """Whether p(part) p(handle) may score ``action``'s constructions."""
+        return self._parts_from_sim(action) or bool(self.parts.trusted(action))
 
 
 def payload(network: MLPClassifier, scaler: DescriptorScaler) -> dict:

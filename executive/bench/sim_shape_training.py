@@ -92,6 +92,7 @@ def train_sim_shape(
         },
         "seed": seed,
         "hyper": trainer.SIM_SHAPE_HYPER,
+        "support": model.card["support"],
         "attach_failures_count": ATTACH_FAILURES,
         "validation": validation(trials, seed, progress) if validate else None,
     }

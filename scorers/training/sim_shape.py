@@ -84,6 +84,22 @@ class TrialSet:
             [t for t, keep in zip(self.constructions, keep_cons, strict=True) if keep],
         )
 
+    def support(self) -> dict[str, dict[str, int]]:
+        """Per role and action, how many distinct objects worked in that role: what the
+        model's outputs for (role, action) have learned from (see SimShapeModel.trusted)."""
+        worked: dict[str, dict[str, set[str]]] = {role: {} for role in ROLES}
+        for row, action, ok in self.substitutes:
+            if ok:
+                worked["substitute"].setdefault(action, set()).add(self.rows[row])
+        for part, handle, action, ok in self.constructions:
+            if ok:
+                worked["part"].setdefault(action, set()).add(self.rows[part])
+                worked["handle"].setdefault(action, set()).add(self.rows[handle])
+        return {
+            role: {action: len(worked[role].get(action, ())) for action in SIM_ACTIONS}
+            for role in ROLES
+        }
+
     def summary(self) -> dict:
         return {
             "objects": len(set(self.rows)),
@@ -160,7 +176,8 @@ def fit(
         loss = _loss(network(x), index)
         loss.backward()
         optimiser.step()
-    return SimShapeModel(network.eval(), scaler, {"hyper": hyper, "seed": seed})
+    card = {"hyper": hyper, "seed": seed, "support": trials.support()}
+    return SimShapeModel(network.eval(), scaler, card)
 
 
 def object_folds(names: Sequence[str], folds: int, seed: int) -> list[set[str]]:
