@@ -220,6 +220,11 @@ class WithToolwebFallback:
     def __init__(self, sim: SimShapeModel, joint, parts) -> None:
         self.sim, self.joint, self.parts = sim, joint, parts
 
+    @property
+    def card(self) -> dict:
+        """The sim model's card."""
+        return self.sim.card
+
     def _parts_from_sim(self, action: str) -> bool:
         # The action part is what makes a construction work for one action; handles are
         # the same few graspable or magnetic sticks for every action, so their support
