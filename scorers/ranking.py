@@ -40,7 +40,7 @@ from scorers.attachment import (
 from scorers.choices import Choice
 from scorers.errors import ConfigError, InputError
 from scorers.graspability import Gripper, graspability, with_footprint
-from scorers.grasps import grasp_sites
+from scorers.grasps import grasp_sites, rim_sites
 from scorers.objectives import phi_cons, phi_cons_joint, phi_shape_independent, phi_subs
 
 N_WAVELENGTHS = 331
@@ -117,9 +117,13 @@ class ScoringModels:
             def features(points: np.ndarray) -> np.ndarray:
                 return esf_module.esf(points, seed=esf_seed)
         else:
-            from scorers.sim_shape import SimShapeModel, descriptor
+            from scorers.sim_shape import SimShapeModel, WithToolwebFallback, descriptor
 
-            joint_shape = part_shape = SimShapeModel.load(sim_path)
+            joint_shape = part_shape = WithToolwebFallback(
+                SimShapeModel.load(sim_path),
+                shape_module.JointShapeModel.load(),
+                shape_module.PartShapeModel.load(),
+            )
 
             def features(points: np.ndarray) -> np.ndarray:
                 return descriptor(points, esf_seed=esf_seed)
@@ -351,7 +355,9 @@ def _geometries(
     With ``up`` (the clouds are views of objects lying on a table), the grasp search
     runs on the cloud closed by its footprint at its lowest level: a view from above
     never sees an object's underside, and jaws closing top to bottom would otherwise
-    measure only its top face.
+    measure only its top face. The rims of open hollow objects (bowls, cups) are then
+    grasp sites too (:func:`scorers.grasps.rim_sites`): one view never shows both sides
+    of a thin wall, so the antipodal search alone finds no place there for the jaws.
     """
     graspers = {index for index, obj in enumerate(objects) if obj.capabilities.grasps}
     geometries = []
@@ -363,9 +369,11 @@ def _geometries(
         if len(points) > GEOMETRY_POINTS:
             points = points[rng.choice(len(points), GEOMETRY_POINTS, replace=False)]
         sites = None
-        if held:
-            searched = obj.points if up is None else with_footprint(obj.points, np.asarray(up))
-            sites = grasp_sites(searched, seed=seed)
+        if held and up is None:
+            sites = grasp_sites(obj.points, seed=seed)
+        elif held:
+            closed = with_footprint(obj.points, np.asarray(up))
+            sites = grasp_sites(closed, seed=seed).joined(rim_sites(obj.points, up, seed=seed))
         geometries.append(
             PartGeometry(
                 name=obj.name,
@@ -437,6 +445,7 @@ def rank_candidates(
     seed: int = 0,
     features: Mapping[str, np.ndarray] | None = None,
     gripper: Gripper | None = None,
+    up: tuple[float, float, float] | None = None,
 ) -> list[Candidate]:
     """Score every candidate of ``mode`` and return them best first.
 
@@ -444,7 +453,9 @@ def rank_candidates(
     objective; candidates scored -inf follow with ``feasible=False``. ``features``
     may hold precomputed ESF per object name. With a ``gripper`` (and clouds in a frame
     whose ``gripper.up`` is the table's normal), a candidate whose held object the
-    gripper cannot hold is infeasible too, and says why.
+    gripper cannot hold is infeasible too, and says why. ``up`` (default: the
+    gripper's) is the table's normal in the clouds' frame: with it the grasp search
+    closes each view by its footprint and looks for rims (see :func:`_geometries`).
     """
     check_action(action)
     mode, strategy = Mode.parse(mode), Strategy.parse(strategy)
@@ -465,7 +476,8 @@ def rank_candidates(
     if mode is not Mode.CONSTRUCTION:
         groups.append(_substitutes(scores))
     if constructions:
-        up = None if gripper is None else gripper.up
+        if up is None and gripper is not None:
+            up = gripper.up
         groups.append(
             _constructions(action, objects, models, scores, strategy, m=m, seed=seed, up=up)
         )
