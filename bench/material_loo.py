@@ -104,6 +104,10 @@ def report(material: dict, pierce: dict, scheme: str, seconds: float) -> None:
         f"FP {pierce['false_positive']} FN {pierce['false_negative']})"
     )
     print(f"unfamiliar objects (scored mostly by the prior): {material['unfamiliar_objects']}")
+    temperatures = material.get("temperatures") or []
+    if temperatures:
+        values = ", ".join(_temperature(t) for t in temperatures)
+        print(f"softmax temperature per fold (fitted on its training objects only): {values}")
     print("\nphi_mat suit / not suit, mean over actions (accuracy at 0.5, AUC):")
     for mode, entry in material["phi_mat_modes"].items():
         chosen = " <- shipped" if mode == material["phi_mat_mode"] else ""
@@ -124,6 +128,12 @@ def report(material: dict, pierce: dict, scheme: str, seconds: float) -> None:
         if entry["material"] in MATERIALS and entry["material"] != entry["predicted"]
     ]
     print("\nmisclassified materials:", ", ".join(wrong) or "none")
+
+
+def _temperature(value) -> str:
+    if isinstance(value, list):
+        return "[" + " ".join(f"{v:.2f}" for v in value) + "]"
+    return f"{value:.2f}"
 
 
 def _fmt(value) -> str:

@@ -1,7 +1,11 @@
 """Material scoring from SCiO spectra: class probabilities, phi_mat and pierceability.
 
 A small ensemble of classifiers gives each scan a distribution over the five
-materials and "other" (what suits no action and cannot be pierced: ceramic, skin).
+materials and "other" (what suits no action and cannot be pierced: ceramic, skin):
+the mean over members of softmax(z_m / T).  The temperature T is fitted in training
+on out-of-fold predictions of training objects (``scorers.training.material``), so
+that the confidence on objects never seen is nearer to how often it is right (the
+ensemble of augmented members was under-confident on held-out objects: T < 1).
 Where a scan lies far from all training scans (``scorers.familiarity``), its
 distribution is pulled toward the prior (uniform over the five materials), so an
 unfamiliar spectrum never gets a confident class.
@@ -53,7 +57,7 @@ from scorers.actions import (
 )
 from scorers.errors import ConfigError, InputError
 from scorers.familiarity import Familiarity
-from scorers.nets import DualNetwork, MLPClassifier, predict_proba
+from scorers.nets import DualNetwork, MLPClassifier
 from scorers.spectra import SpectrumPreprocessor, validate_spectra
 
 MODEL_NAME = "material"
@@ -65,6 +69,45 @@ CLASSES: tuple[str, ...] = (*MATERIALS, OTHER)
 PHI_MODES = ("expected", "dual", "mean")
 #: An object whose scans are this unfamiliar on average is reported as such.
 UNFAMILIAR = 0.5
+
+
+def ensemble_probabilities(logits: np.ndarray, temperature: float | Sequence[float] = 1.0):
+    """Mean over members of softmax(z_m / T_m): ``logits`` (members, n, k) -> (n, k).
+
+    ``temperature`` is one scalar for every member or one value per member.
+    """
+    z = np.asarray(logits, dtype=np.float64)
+    t = np.asarray(temperature, dtype=np.float64)
+    t = np.broadcast_to(t.reshape(-1) if t.ndim else t, (z.shape[0],))
+    scaled = z / t[:, None, None]
+    scaled -= scaled.max(axis=-1, keepdims=True)
+    exp = np.exp(scaled)
+    return (exp / exp.sum(axis=-1, keepdims=True)).mean(axis=0)
+
+
+@torch.no_grad()
+def member_logits(classifiers: Sequence[MLPClassifier], inputs: np.ndarray) -> np.ndarray:
+    """Each member's class logits (members, n, classes) of preprocessed ``inputs``."""
+    x = torch.as_tensor(np.ascontiguousarray(inputs, dtype=np.float32))
+    return np.stack([classifier.eval()(x).double().numpy() for classifier in classifiers])
+
+
+def blend_with_prior(
+    probabilities: np.ndarray, weight: np.ndarray, classes: Sequence[str] = CLASSES
+) -> np.ndarray:
+    """(1 - w) p + w prior, per scan: the prior is uniform over the five materials."""
+    prior = np.array([1.0 / len(MATERIALS) if c in MATERIALS else 0.0 for c in classes])
+    return (1.0 - weight[:, None]) * probabilities + weight[:, None] * prior[None, :]
+
+
+def check_temperature(temperature: float | Sequence[float], members: int) -> float | list[float]:
+    """A scalar, or one value per member; each finite and > 0 (else ValueError)."""
+    values = np.asarray(temperature, dtype=np.float64).reshape(-1)
+    if values.size not in (1, members) or not np.all(np.isfinite(values) & (values > 0)):
+        raise ValueError(
+            f"temperature {temperature!r}: expected one positive value or {members} (one per member)"
+        )
+    return float(values[0]) if np.ndim(temperature) == 0 else [float(v) for v in values]
 
 
 def label_set_key(materials: frozenset[str]) -> str:
@@ -119,6 +162,8 @@ class MaterialModel:
         classes: Sequence[str] = CLASSES,
         familiarity: Familiarity | None = None,
         phi_mode: str = "expected",
+        temperature: float | Sequence[float] = 1.0,
+        calibration: dict | None = None,
     ) -> None:
         missing = [action for action in ACTIONS if action not in action_networks]
         if missing:
@@ -133,6 +178,10 @@ class MaterialModel:
         self.classes = tuple(classes)
         self.familiarity = familiarity
         self.phi_mode = phi_mode
+        #: Softmax temperature of the members (fitted on out-of-fold training objects).
+        self.temperature = check_temperature(temperature, len(self.classifiers))
+        #: How the temperature was fitted (for the card), None for an uncalibrated model.
+        self.calibration = calibration
         self.action_materials = dict(action_materials)
         self.card = card or {}
         for network in [*self.networks.values(), *self.classifiers]:
@@ -186,12 +235,15 @@ class MaterialModel:
             familiarity = payload.get("familiarity")
             familiarity = None if familiarity is None else Familiarity.from_dict(familiarity)
             phi_mode = payload.get("phi_mode", "dual")
-        except (KeyError, TypeError, RuntimeError) as exc:
+            temperature = payload.get("temperature", 1.0)  # older weights: uncalibrated
+            calibration = payload.get("calibration")
+            return cls(
+                preprocessor, networks, anchors, action_networks, classifiers, table, card,
+                classes=classes, familiarity=familiarity, phi_mode=phi_mode,
+                temperature=temperature, calibration=calibration,
+            )  # fmt: skip
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:
             raise InputError(f"{source}: weights have an unexpected layout ({exc})") from None
-        return cls(
-            preprocessor, networks, anchors, action_networks, classifiers, table, card,
-            classes=classes, familiarity=familiarity, phi_mode=phi_mode,
-        )  # fmt: skip
 
     def to_payload(self) -> dict:
         """Everything needed to rebuild the model, as a plain dict for ``modelio``."""
@@ -213,6 +265,8 @@ class MaterialModel:
             "classes": list(self.classes),
             "familiarity": None if self.familiarity is None else self.familiarity.to_dict(),
             "phi_mode": self.phi_mode,
+            "temperature": self.temperature,
+            "calibration": self.calibration,
             "action_materials": {a: sorted(m) for a, m in self.action_materials.items()},
             "materials": list(MATERIALS),
         }
@@ -234,14 +288,17 @@ class MaterialModel:
 
     def _distribution(self, spectra: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
         """Each scan's class distribution (n, len(classes)), pulled toward the prior
-        (uniform over the five materials) by its prior weight (n,): one ensemble pass."""
+        (uniform over the five materials) by its prior weight (n,): one ensemble pass.
+
+        The members' logits are divided by the temperature before their softmax, so
+        the classes, phi_mat, pierceability and the prior blend all see the
+        calibrated distribution."""
         x = self._inputs(spectra, what).numpy()
-        probs = np.mean([predict_proba(c, x) for c in self.classifiers], axis=0)
+        probs = ensemble_probabilities(member_logits(self.classifiers, x), self.temperature)
         if self.familiarity is None:
             return probs, np.zeros(len(x))
         weight = self.familiarity.prior_weight(x)
-        prior = np.array([1.0 / len(MATERIALS) if c in MATERIALS else 0.0 for c in self.classes])
-        return (1.0 - weight[:, None]) * probs + weight[:, None] * prior[None, :], weight
+        return blend_with_prior(probs, weight, self.classes), weight
 
     def prior_weight(self, spectra: np.ndarray, *, what: str = "spectra") -> np.ndarray:
         """(n,) in [0, 1]: how much each scan is scored by the prior (0 if no familiarity)."""

@@ -14,6 +14,21 @@ Materials outside the five (ceramic, skin; fabric in SMM50):
 - 5-class classifier: left out.  Labelling a mug "plastic" or "metal" would teach
   wrong classes, and an extra class would not be one of the five the report uses.
 
+Calibration: the ensemble's softmax temperature T is fitted on training data only:
+out-of-fold logits of a grouped-by-object inner cross-validation of the training
+objects (``CALIBRATION["folds"]``: each training object's scans scored by an ensemble
+trained without it, with the same recipe and seed), T minimising the negative log
+likelihood of the calibrated distribution, every object weighing the same
+(``fit_temperature``).  A held-out object whose class has no other object in its
+inner training set (the single paper object) is left out of the fit: that measures
+the class's absence, not the confidence.  The NLL is that of what the model outputs
+for an object: each scan's distribution blended with the prior by the familiarity
+(fitted on the inner training set), averaged over the object's scans.  Measured on
+held-out objects and collections (``bench/material_loo.py``), the per-scan NLL
+before the blend (the textbook recipe) picked T > 1 and made the held-out
+calibration worse: the mean over an object's scans and the prior blend already
+soften the distribution, and the held-out objects were under-confident.
+
 Validation: objects are held out whole.  ``train_material`` reports a seeded
 5-fold split grouped by object (cheap enough for every training run);
 ``bench/material_loo.py`` runs the full leave-one-object-out evaluation with the
@@ -48,7 +63,10 @@ from scorers.material import (
     OTHER,
     SIM_MODEL_NAME,
     MaterialModel,
+    blend_with_prior,
+    ensemble_probabilities,
     label_set_key,
+    member_logits,
 )
 from scorers.nets import (
     DualNetwork,
@@ -96,6 +114,21 @@ CLASSIFIER_HYPER = {
 #: chosen by held-out objects and collections (bench/material_loo.py).
 PHI_MODE = "expected"
 VALIDATION_FOLDS = 5
+#: Temperature scaling of the classifier ensemble, fitted on out-of-fold predictions
+#: of a grouped inner cross-validation of the training objects (module docstring).
+#: "per_member": one T per member (each on its own NLL) instead of one for the mean.
+#: "level": the NLL of each "object"'s mean distribution over its scans (what
+#: ``score_objects`` gives) or of each "scan"; "prior_blend": of the distribution
+#: after the familiarity's pull toward the prior (what the model outputs) or before.
+CALIBRATION = {
+    "method": "temperature", "folds": 5, "per_member": False, "level": "object",
+    "prior_blend": True,
+}  # fmt: skip
+#: Cross-entropy class weights: "balanced" (inverse scan count after expansion, i.e.
+#: about inverse object count), "sqrt" (its square root) or "none".
+CLASS_WEIGHTING = "balanced"
+#: The range searched for T (log-spaced grid, then refined).
+TEMPERATURE_RANGE = (0.05, 20.0)
 
 
 def hyperparameters() -> dict:
@@ -108,6 +141,8 @@ def hyperparameters() -> dict:
         "classifier": dict(CLASSIFIER_HYPER),
         "classes": list(CLASSES),
         "phi_mode": PHI_MODE,
+        "calibration": dict(CALIBRATION),
+        "class_weighting": CLASS_WEIGHTING,
         "pairs": "in-batch: all (positive, positive) pairs = 1, (positive, negative) = 0",
     }
 
@@ -179,9 +214,7 @@ def fit_classifiers(
 ) -> list[MLPClassifier]:
     """Train the classifier ensemble on every scan: the five materials and "other"."""
     x, y = train.spectra, class_labels(train.materials)
-    # Balance the classes by scans (every object has >= 10 after expansion).
-    counts = np.bincount(y, minlength=len(CLASSES)).astype(np.float64)
-    weight = np.where(counts > 0, counts.sum() / (len(CLASSES) * np.maximum(counts, 1)), 0.0)
+    weight = class_weights(y, CLASS_WEIGHTING)
     members = []
     for member in range(CLASSIFIER_HYPER["ensemble"]):
         name = "classifier" if member == 0 else f"classifier-{member}"
@@ -204,6 +237,195 @@ def fit_classifiers(
     return members
 
 
+def class_weights(y: np.ndarray, scheme: str) -> np.ndarray | None:
+    """Cross-entropy weights per class from the scan labels (after expansion every
+    object has >= 10 scans, so scan counts are about 10 x object counts)."""
+    if scheme == "none":
+        return None
+    counts = np.bincount(y, minlength=len(CLASSES)).astype(np.float64)
+    weight = np.where(counts > 0, counts.sum() / (len(CLASSES) * np.maximum(counts, 1)), 0.0)
+    if scheme == "sqrt":
+        return np.sqrt(weight)
+    if scheme == "balanced":
+        return weight
+    raise ValueError(f"unknown class weighting {scheme!r}")
+
+
+def out_of_fold_logits(
+    scans: ScanSet, seed: int, n_folds: int, progress: ProgressFn | None = None
+) -> dict:
+    """Every training object's scans scored by an ensemble trained without its fold.
+
+    Folds are grouped by object (``object_folds``); each fold's ensemble is trained
+    with the shipped recipe and seed (expansion, preprocessing, augmentation).
+    Returns logits (members, n, classes), labels (n,), objects (n,), ``prior`` (n,):
+    the familiarity's prior weight of each scan (fitted on the fold's training set),
+    and ``usable`` (n,): False where no object of the scan's class was in its fold's
+    training set.
+    """
+    configure_torch()
+    folds = object_folds(scans, min(n_folds, len(scans.object_names())), seed)
+    labels = class_labels(scans.materials)
+    members = CLASSIFIER_HYPER["ensemble"]
+    logits = np.zeros((members, len(scans), len(CLASSES)))
+    usable = np.zeros(len(scans), dtype=bool)
+    prior = np.zeros(len(scans))
+    for fold in folds:
+        test = np.isin(scans.objects, fold)
+        if test.all():
+            continue
+        train, preprocessor = prepare_training(scans.subset(~test), seed)
+        classifiers = fit_classifiers(train, preprocessor, seed, progress)
+        inputs = preprocessor.transform(scans.spectra[test])
+        logits[:, test] = member_logits(classifiers, inputs)
+        familiarity = Familiarity.fit(preprocessor.transform(train.spectra), train.objects)
+        prior[test] = familiarity.prior_weight(inputs)
+        usable[test] = np.isin(labels[test], class_labels(train.materials))
+    return {
+        "logits": logits, "labels": labels, "objects": scans.objects, "prior": prior,
+        "usable": usable,
+    }  # fmt: skip
+
+
+def object_weights(objects: np.ndarray) -> np.ndarray:
+    """Per-scan weights so that every object sums to 1 (10-scan and 1-scan objects alike)."""
+    _, inverse, counts = np.unique(objects, return_inverse=True, return_counts=True)
+    return 1.0 / counts[inverse]
+
+
+def weighted_nll(probabilities: np.ndarray, labels: np.ndarray, weights: np.ndarray) -> float:
+    """Weighted mean negative log likelihood of the true classes."""
+    picked = np.clip(probabilities[np.arange(len(labels)), labels], 1e-12, 1.0)
+    return float(-(weights * np.log(picked)).sum() / weights.sum())
+
+
+def object_means(
+    probabilities: np.ndarray, labels: np.ndarray, objects: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each object's mean distribution over its scans (as ``score_objects`` gives it)
+    and its class: (objects, classes), (objects,)."""
+    names, inverse = np.unique(objects, return_inverse=True)
+    sums = np.zeros((len(names), probabilities.shape[1]))
+    np.add.at(sums, inverse, probabilities)
+    object_labels = np.zeros(len(names), dtype=int)
+    object_labels[inverse] = labels
+    return sums / np.bincount(inverse)[:, None], object_labels
+
+
+def calibrated_nll(
+    logits: np.ndarray,
+    labels: np.ndarray,
+    temperature: float | list[float],
+    *,
+    weights: np.ndarray | None = None,
+    prior_weight: np.ndarray | None = None,
+    objects: np.ndarray | None = None,
+) -> float:
+    """NLL of the distribution the model gives at ``temperature``: per scan (weighted by
+    ``weights``), or per object (``objects``: the mean over its scans, every object
+    once); blended with the prior by ``prior_weight`` first, as at inference."""
+    probabilities = ensemble_probabilities(logits, temperature)
+    if prior_weight is not None:
+        probabilities = blend_with_prior(probabilities, prior_weight, CLASSES)
+    if objects is not None:
+        probabilities, labels = object_means(probabilities, labels, objects)
+        weights = None
+    weights = np.ones(len(labels)) if weights is None else weights
+    return weighted_nll(probabilities, labels, weights)
+
+
+def fit_temperature(
+    logits: np.ndarray,
+    labels: np.ndarray,
+    weights: np.ndarray | None = None,
+    *,
+    per_member: bool = False,
+    prior_weight: np.ndarray | None = None,
+    objects: np.ndarray | None = None,
+) -> float | list[float]:
+    """The T minimising ``calibrated_nll`` of mean_m softmax(z_m / T) (``logits`` of
+    shape (members, n, classes)); ``per_member``: one T per member, each on its own
+    NLL.  ``prior_weight`` and ``objects``: see ``calibrated_nll``.
+
+    A log-spaced grid over ``TEMPERATURE_RANGE``, then a bounded refinement around
+    the best grid point (one-dimensional, deterministic)."""
+    from scipy.optimize import minimize_scalar
+
+    z = np.asarray(logits, dtype=np.float64)
+    options = {"weights": weights, "prior_weight": prior_weight, "objects": objects}
+    if per_member:
+        return [fit_temperature(member[None], labels, **options) for member in z]
+    if z.shape[1] == 0:
+        return 1.0
+
+    def loss(log_t: float) -> float:
+        return calibrated_nll(z, labels, float(np.exp(log_t)), **options)
+
+    low, high = np.log(TEMPERATURE_RANGE[0]), np.log(TEMPERATURE_RANGE[1])
+    grid = np.linspace(low, high, 61)
+    best = int(np.argmin([loss(v) for v in grid]))
+    bounds = (grid[max(best - 1, 0)], grid[min(best + 1, len(grid) - 1)])
+    refined = minimize_scalar(loss, bounds=bounds, method="bounded", options={"xatol": 1e-4})
+    log_t = refined.x if refined.fun <= loss(grid[best]) else grid[best]
+    return float(np.exp(log_t))
+
+
+def fit_calibration(
+    scans: ScanSet, seed: int, progress: ProgressFn | None = None
+) -> tuple[float | list[float], dict]:
+    """The temperature from out-of-fold training predictions, and its card entry."""
+    oof = out_of_fold_logits(scans, seed, CALIBRATION["folds"], progress)
+    use = oof["usable"]
+    logits, labels, objects = oof["logits"][:, use], oof["labels"][use], oof["objects"][use]
+    options = {
+        "prior_weight": oof["prior"][use] if CALIBRATION["prior_blend"] else None,
+        "objects": objects if CALIBRATION["level"] == "object" else None,
+        "weights": object_weights(objects),
+    }
+    temperature = fit_temperature(logits, labels, per_member=CALIBRATION["per_member"], **options)
+    level = (
+        "each object's mean distribution over its scans"
+        if CALIBRATION["level"] == "object"
+        else "each scan, every object weighing the same"
+    )
+    blend = " blended with the prior by the familiarity (as at inference)," * bool(
+        CALIBRATION["prior_blend"]
+    )
+    entry = {
+        "method": "temperature scaling (members' logits / T, then the mean softmax)",
+        "temperature": np.round(temperature, 4).tolist(),
+        "fitted_on": f"out-of-fold logits of a {CALIBRATION['folds']}-fold cross-validation "
+        "of the training objects, grouped by object (seeded), same recipe and seed; T "
+        f"minimises the NLL of{blend} {level}",
+        "objects": int(len(np.unique(objects))),
+        "left_out_objects": sorted(set(oof["objects"][~use].tolist())),
+        "out_of_fold_nll": {
+            "T=1": round(calibrated_nll(logits, labels, 1.0, **options), 4),
+            "fitted": round(calibrated_nll(logits, labels, temperature, **options), 4),
+        },
+        "out_of_fold_ece": {
+            "T=1": round(_object_ece(logits, labels, objects, 1.0, options["prior_weight"]), 4),
+            "fitted": round(
+                _object_ece(logits, labels, objects, temperature, options["prior_weight"]), 4
+            ),
+        },
+    }
+    return temperature, entry
+
+
+def _object_ece(logits, labels, objects, temperature, prior_weight) -> float:
+    """ECE of the five-material distributions of the objects of the five materials."""
+    probabilities = ensemble_probabilities(logits, temperature)
+    if prior_weight is not None:
+        probabilities = blend_with_prior(probabilities, prior_weight, CLASSES)
+    means, object_labels = object_means(probabilities, labels, objects)
+    five = [CLASSES.index(m) for m in MATERIALS]
+    keep = np.isin(object_labels, five)
+    distribution = means[keep][:, five]
+    distribution /= np.maximum(distribution.sum(axis=1, keepdims=True), 1e-12)
+    return expected_calibration_error(distribution, object_labels[keep])
+
+
 def fit_material_model(
     scans: ScanSet,
     table: Mapping[str, frozenset[str]],
@@ -211,6 +433,7 @@ def fit_material_model(
     progress: ProgressFn | None = None,
     *,
     with_dual: bool = True,
+    calibrate: bool = True,
 ) -> MaterialModel:
     """Train every network of the material model on ``scans`` (no file I/O).
 
@@ -218,6 +441,7 @@ def fit_material_model(
     wherever phi_mat comes from the class distribution (``PHI_MODE = "expected"``).
     A label set with fewer than two positive scans (one collection held out) gets a
     placeholder too: its dual figures are then meaningless, the expected ones not.
+    ``calibrate=False`` skips the temperature (T = 1; 5 ensemble trainings fewer).
     """
     configure_torch()
     train, preprocessor = prepare_training(scans, seed)
@@ -240,9 +464,13 @@ def fit_material_model(
     classifiers = fit_classifiers(train, preprocessor, seed, progress)
     familiarity = Familiarity.fit(preprocessor.transform(train.spectra), train.objects)
     phi_mode = PHI_MODE if with_dual else "expected"
+    temperature, calibration = 1.0, None
+    if calibrate and CALIBRATION["method"] == "temperature":
+        temperature, calibration = fit_calibration(scans, seed, progress)
     return MaterialModel(
         preprocessor, networks, anchors, action_networks, classifiers, table,
-        familiarity=familiarity, phi_mode=phi_mode,
+        familiarity=familiarity, phi_mode=phi_mode, temperature=temperature,
+        calibration=calibration,
     )  # fmt: skip
 
 
@@ -307,6 +535,7 @@ def held_out_rows(
                 "scores": scores,
                 "scan_classes": model.classify(spectra).argmax(axis=1),
                 "phi": {"expected": expected, "dual": dual},
+                "temperature": model.temperature,
             }
         )
     return rows
@@ -332,9 +561,10 @@ def evaluate_held_out(
     per_fold = map_folds(function, folds, workers=workers, progress=progress,
                          label="material: held-out folds")  # fmt: skip
     rows = [row for rows in per_fold for row in rows]
+    temperatures = [rows[0]["temperature"] for rows in per_fold if rows]
     if materials is not None:
         rows = [row for row in rows if row["material"] in materials]
-    return summarise(rows, table)
+    return {**summarise(rows, table), "temperatures": temperatures}
 
 
 def expected_calibration_error(probabilities: np.ndarray, truth: np.ndarray, bins: int = 10):
@@ -510,6 +740,7 @@ def train_material(
         "training_counts": _counts(scans),
         "seed": seed,
         "hyperparameters": hyperparameters(),
+        "calibration": model.calibration,
         "validation": metrics,
     }
     name = SIM_MODEL_NAME if simulator else MODEL_NAME
