@@ -16,7 +16,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -30,13 +30,13 @@ from scorers.attachment import (
     PIERCEABLE_THRESHOLD,
     AlignedPart,
     Attachment,
-    AttachmentPoint,
     Capabilities,
     PartGeometry,
     attach,
     parse_capabilities,
     phi_att,
 )
+from scorers.candidate import Candidate, attachment_name
 from scorers.choices import Choice
 from scorers.errors import ConfigError, InputError
 from scorers.graspability import Gripper, graspability, with_footprint
@@ -194,50 +194,6 @@ class ObservedObject:
         object.__setattr__(self, "points", points)
         object.__setattr__(self, "spectra", spectra)
         object.__setattr__(self, "capabilities", capabilities)
-
-
-@dataclass(frozen=True)
-class Candidate:
-    """A ranked way of doing the action.
-
-    ``objects`` is ``(object,)`` for a substitute and ``(action_part, handle, ...)``
-    for a construction. ``score`` is the arbitration score (-inf: not to be tried),
-    ``objective`` the Phi it came from, ``terms`` the objective's parts (None when
-    not applicable or infinite).
-    """
-
-    kind: str
-    objects: tuple[str, ...]
-    score: float
-    objective: float
-    terms: dict[str, float | None]
-    attachment_type: str | tuple[str, ...] | None = None
-    attachment_points: tuple[AttachmentPoint, ...] = field(default_factory=tuple)
-    feasible: bool = True
-    why_infeasible: str | None = None
-
-    @property
-    def held(self) -> str:
-        """The object the hand holds: the substitute, or a construction's last handle part."""
-        return self.objects[-1]
-
-    def to_json(self, rank: int) -> dict[str, Any]:
-        """The JSON record of ``executive rank`` (no NaN or inf: those become null)."""
-        return {
-            "rank": rank,
-            "kind": self.kind,
-            "objects": list(self.objects),
-            "score": _finite_or_none(self.score),
-            "terms": {name: _finite_or_none(value) for name, value in self.terms.items()},
-            "attachment_type": (
-                list(self.attachment_type)
-                if isinstance(self.attachment_type, tuple)
-                else self.attachment_type
-            ),
-            "attachment_points": [point.to_json() for point in self.attachment_points],
-            "feasible": self.feasible,
-            "why_infeasible": self.why_infeasible,
-        }
 
 
 @dataclass(frozen=True)
@@ -447,7 +403,7 @@ def rank_candidates(
     gripper: Gripper | None = None,
     up: tuple[float, float, float] | None = None,
 ) -> list[Candidate]:
-    """Score every candidate of ``mode`` and return them best first.
+    """Score every candidate of ``mode`` and return them best first, ranked from 1.
 
     Feasible candidates (finite score) come first by score, ties broken by their
     objective; candidates scored -inf follow with ``feasible=False``. ``features``
@@ -484,7 +440,7 @@ def rank_candidates(
     ranking = _ordered(groups, objects, strategy)
     if gripper is not None:
         ranking = _holdable_first(ranking, objects, gripper)
-    return ranking
+    return [replace(candidate, rank=rank) for rank, candidate in enumerate(ranking, start=1)]
 
 
 def _holdable_first(
@@ -587,13 +543,13 @@ def _candidates(group: _Scored, objects: Sequence[ObservedObject]) -> list[Candi
         kind_fields: dict[str, Any] = {}
         if group.found is not None:
             found = group.found[row]
-            types = tuple(t.value for t in found.types)
             kind_fields = {
-                "attachment_type": (types[0] if len(types) == 1 else types) if types else None,
+                "attachment": attachment_name([t.value for t in found.types]),
                 "attachment_points": found.points,
             }
         candidates.append(
             Candidate(
+                rank=0,  # numbered once the ranking's order is final
                 kind=group.kind,
                 objects=tuple(names[i] for i in indices),
                 score=float(group.objective[row]),
@@ -615,14 +571,8 @@ def _with_score(candidate: Candidate, score: float) -> Candidate:
     return replace(candidate, score=score, feasible=feasible, why_infeasible=why)
 
 
-def _sortable(value: float) -> float:
-    return value if math.isfinite(value) else -1e300
-
-
-def _finite_or_none(value: float | None) -> float | None:
-    if value is None or not math.isfinite(value):
-        return None
-    return round(float(value), 6)
+def _sortable(value: float | None) -> float:
+    return value if value is not None and math.isfinite(value) else -1e300
 
 
 def _check_names(objects: Sequence[ObservedObject]) -> None:

@@ -154,4 +154,4 @@ def test_pliers_are_not_offered_a_block_thicker_than_their_jaws_open():
 
     assert not joined(0.025).feasible  # 25 mm jaws, a 43 mm block
     wide = joined(0.06)  # tongs
-    assert wide.feasible and wide.attachment_type == "grasp"
+    assert wide.feasible and wide.attachment == "grasp"

@@ -83,8 +83,8 @@ def test_json_lists_every_candidate(tmp_path, monkeypatch, capsys):
     feasible = [entry["feasible"] for entry in ranking]
     assert feasible == sorted(feasible, reverse=True)
     kinds = {tuple(e["objects"]): e for e in ranking}
-    assert kinds[("wood_block", "long_stick")]["attachment_type"] == "magnetic"
-    assert kinds[("foam_cube", "screwdriver")]["attachment_type"] == "pierce"
+    assert kinds[("wood_block", "long_stick")]["attachment"] == "magnetic"
+    assert kinds[("foam_cube", "screwdriver")]["attachment"] == "pierce"
     assert kinds[("wood_block", "screwdriver")]["feasible"] is False  # wood is not pierceable
     assert kinds[("wood_block", "screwdriver")]["score"] is None
     magnet = kinds[("wood_block", "long_stick")]["attachment_points"][1]

@@ -192,7 +192,7 @@ def test_constructions_without_capabilities_are_all_infeasible():
     )
     assert len(ranking) == 6
     assert all(not c.feasible and c.score == -math.inf for c in ranking)
-    assert all(c.attachment_type is None and c.terms["attachment"] == -math.inf for c in ranking)
+    assert all(c.attachment is None and c.terms["attachment"] == -math.inf for c in ranking)
 
 
 def test_construction_objective_is_independent_shape_material_attachment():
@@ -210,7 +210,7 @@ def test_construction_objective_is_independent_shape_material_attachment():
         assert c.terms["material"] == pytest.approx(mat[part])  # the action part's material
         assert -1.0 <= c.terms["attachment"] <= 0.0
         assert c.score == pytest.approx(sum(c.terms.values()))
-        assert c.attachment_type == "magnetic"
+        assert c.attachment == "magnetic"
     assert min(c.terms["attachment"] for c in ranking) == pytest.approx(-1.0)
     assert ranking[0].objects == ("block", "stick")
     scores = [c.score for c in ranking]
@@ -224,7 +224,7 @@ def test_macgyver_ranking_holds_both_kinds_and_infeasible_last():
     assert kinds.count("substitute") == 3 and kinds.count("construction") == 6
     feasible = [c.feasible for c in ranking]
     assert feasible == sorted(feasible, reverse=True)  # all True before all False
-    pierced = [c for c in ranking if c.attachment_type == "pierce"]
+    pierced = [c for c in ranking if c.attachment == "pierce"]
     # Only the stick pierces and only the block is pierceable (0.9 >= 0.5).
     assert [c.objects for c in pierced] == [("block", "stick")]
     assert pierced[0].terms["attachment"] == pytest.approx(-1.0)  # the only one: gamma = raw
@@ -328,14 +328,15 @@ def test_three_part_constructions_chain_joints():
     )
     assert len(ranking) == 6
     for c in ranking:
-        assert len(c.objects) == 3 and c.attachment_type == ("magnetic", "magnetic")
+        assert len(c.objects) == 3 and c.attachment == "magnetic+magnetic"
         assert len(c.attachment_points) == 4
 
 
 def test_json_record_has_no_infinities():
     objects, features = scene()
     ranking = rank_candidates("hit", objects, models=fake_models(), features=features)
-    records = [c.to_json(rank) for rank, c in enumerate(ranking, 1)]
+    records = [c.to_json() for c in ranking]
+    assert [r["rank"] for r in records] == list(range(1, len(ranking) + 1))
     infeasible = [r for r in records if not r["feasible"]]
     assert infeasible and all(r["score"] is None for r in infeasible)
     assert all(r["terms"]["attachment"] is None for r in infeasible)
@@ -345,7 +346,7 @@ def test_json_record_has_no_infinities():
         "objects",
         "score",
         "terms",
-        "attachment_type",
+        "attachment",
         "attachment_points",
         "feasible",
         "why_infeasible",
@@ -372,10 +373,10 @@ def test_grasping_handles_hold_the_other_parts():
     ranking = rank_candidates(
         "hit", objects, mode="construction", models=fake_models(), features=features
     )
-    grasped = {c.objects for c in ranking if c.attachment_type == "grasp"}
+    grasped = {c.objects for c in ranking if c.attachment == "grasp"}
     assert grasped == {("block", "stick"), ("lid", "stick")}
     for c in ranking:
-        if c.attachment_type == "grasp":
+        if c.attachment == "grasp":
             assert [p.object for p in c.attachment_points] == list(c.objects)
             assert -1.0 <= c.terms["attachment"] <= 0.0
         else:
@@ -420,7 +421,7 @@ def test_shipped_models_rank_real_objects(data_dir):
             else:
                 attachment = c.terms["attachment"]
                 assert attachment == -math.inf or -1.0 <= attachment <= 0.0
-        magnetic = [c for c in ranking if c.attachment_type == "magnetic"]
+        magnetic = [c for c in ranking if c.attachment == "magnetic"]
         assert {c.objects for c in magnetic} == {
             ("Wooden_box", "Wooden_spatula"),
             ("Wooden_spatula", "Wooden_box"),

@@ -137,7 +137,7 @@ def test_pliers_can_take_a_9_cm_bowl_by_its_rim_in_a_ranking():
         "hit", objects, models=fake_models(), mode="construction", gripper=Gripper()
     )
     held = [c for c in with_up if c.objects == ("steel_bowl", "pliers")]
-    assert held and held[0].feasible and held[0].attachment_type == "grasp"
+    assert held and held[0].feasible and held[0].attachment == "grasp"
     without = rank_candidates("hit", objects, models=fake_models(), mode="construction")
     held = [c for c in without if c.objects == ("steel_bowl", "pliers")]
     assert held and not held[0].feasible
@@ -174,7 +174,7 @@ def test_rank_up_flag_lets_pliers_hold_a_bowl_by_its_rim(tmp_path, monkeypatch, 
 
     assert not bowl_in_pliers([])["feasible"]
     held = bowl_in_pliers(["--up", up])
-    assert held["feasible"] and held["attachment_type"] == "grasp"
+    assert held["feasible"] and held["attachment"] == "grasp"
 
 
 @pytest.mark.parametrize("bad", ["0,0,0", "1,2", "a,b,c", "nan,0,1"])

@@ -26,11 +26,11 @@ from scorers.attachment import (
     assumed_openings,
     load_capabilities,
 )
+from scorers.candidate import Candidate
 from scorers.errors import ConfigError, InputError
 from scorers.io.ply import read_points
 from scorers.io.scio import read_scio_csv
 from scorers.ranking import (
-    Candidate,
     Mode,
     ObservedObject,
     ScoringModels,
@@ -276,7 +276,7 @@ def ranking_json(
         "strategy": strategy,
         "n_objects": n_objects,
         "n_candidates": len(ranking),
-        "ranking": [candidate.to_json(rank) for rank, candidate in enumerate(ranking, 1)],
+        "ranking": [candidate.to_json() for candidate in ranking],
     }
 
 
@@ -293,19 +293,16 @@ def ranking_table(action: str, ranking: list[Candidate], top: int) -> Table:
     for column in ("score", "shape", "mat.", "attach"):
         table.add_column(column, justify="right", no_wrap=True)
     table.add_column("type", no_wrap=True)
-    for rank, candidate in enumerate(ranking[:top], 1):
-        kind_type = candidate.attachment_type
+    for candidate in ranking[:top]:
         table.add_row(
-            str(rank),
+            str(candidate.rank),
             candidate.kind,
             " + ".join(candidate.objects),
             _number(candidate.score),
             _number(candidate.terms.get("shape")),
             _number(candidate.terms.get("material")),
             _number(candidate.terms.get("attachment")),
-            "-"
-            if kind_type is None
-            else (kind_type if isinstance(kind_type, str) else "+".join(kind_type)),
+            candidate.attachment or "-",
         )
     return table
 
