@@ -9,13 +9,17 @@ stops the arm and ends the run.
 
 from __future__ import annotations
 
+from typing import Any
+
 from py_trees.common import Status
 
-from drivers.arm.protocol import ObjectRef
+from drivers.arm.protocol import AttachPoint, ObjectRef
 from drivers.errors import DeviceFault
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
+from executive.records import AttemptOutcome, Blame, Observation
 from macgyver.errors import MacgyverError
+from scorers.candidate import Candidate
 from scorers.errors import InputError
 
 
@@ -38,10 +42,10 @@ class Build(JobSteps):
         super().__init__(name, read=(bb.CANDIDATE, bb.OBSERVATIONS), write=(bb.ATTEMPT_OUTCOME,))
         self._pick_timeout = pick_timeout
         self._attach_timeout = attach_timeout
-        self._candidate: bb.RankingEntry | None = None
+        self._candidate: Candidate | None = None
         self._pick: Step | None = None
 
-    def _observed(self, name: str) -> bb.Observation:
+    def _observed(self, name: str) -> Observation:
         for observation in bb.get(self.board, bb.OBSERVATIONS, ()):
             if observation.name == name:
                 return observation
@@ -50,7 +54,7 @@ class Build(JobSteps):
     def plan(self) -> list[Step]:
         """Substitute: pick it. Construction: pick the handle, attach the part."""
         arm = self.devices.arm
-        candidate: bb.RankingEntry = self.board.get(bb.CANDIDATE)
+        candidate: Candidate = self.board.get(bb.CANDIDATE)
         self._candidate = candidate
         parts = [self._observed(name).ref() for name in candidate.objects]
         # The hand picks the held object first: a substitute, or a construction's handle.
@@ -67,7 +71,10 @@ class Build(JobSteps):
                     part=part,
                     handle=handle,
                     attachment=attachment,
-                    points=candidate.attachment_points,
+                    points=tuple(
+                        AttachPoint(object=point.object, point=_xyz(point.point))
+                        for point in candidate.attachment_points
+                    ),
                 ),
                 device=arm.name,
                 timeout=self._attach_timeout,
@@ -97,10 +104,16 @@ class Build(JobSteps):
             reason = f"device fault during {reason}"
         blame = None
         if step is self._pick and self._candidate is not None:
-            blame = bb.Blame(role="hold", object=self._candidate.objects[-1])
+            blame = Blame(role="hold", object=self._candidate.objects[-1])
         self.board.set(
             bb.ATTEMPT_OUTCOME,
-            bb.AttemptOutcome(outcome="build_failed", reason=reason, blame=blame),
+            AttemptOutcome(outcome="build_failed", reason=reason, blame=blame),
         )
         self.feedback_message = f"build failed: {reason}"
         return Status.FAILURE
+
+
+def _xyz(point: Any) -> tuple[float, float, float]:
+    """A scorer's point (an array in the object's cloud frame) as the arm's contract has it."""
+    x, y, z = (float(value) for value in point)
+    return (x, y, z)

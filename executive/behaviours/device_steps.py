@@ -35,6 +35,7 @@ from drivers.errors import DeviceFault, DeviceTimeout
 from drivers.jobs import Job
 from drivers.registry import Devices
 from executive import blackboard as bb
+from executive.records import FaultRecord
 from macgyver.errors import MacgyverError
 from scorers.errors import ConfigError
 
@@ -185,7 +186,7 @@ class JobSteps(py_trees.behaviour.Behaviour):
             self._devices.arm.stop()
         self.board.set(
             bb.FAULT,
-            bb.FaultRecord(device=error.device, operation=error.operation, message=str(error)),
+            FaultRecord(device=error.device, operation=error.operation, message=str(error)),
         )
         self.board.set(bb.END_REASON, f"device fault: {error}")
 

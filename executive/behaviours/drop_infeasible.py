@@ -15,6 +15,7 @@ import py_trees
 from py_trees.common import Status
 
 from executive import blackboard as bb
+from scorers.candidate import Candidate
 
 
 class DropInfeasible(py_trees.behaviour.Behaviour):
@@ -33,7 +34,7 @@ class DropInfeasible(py_trees.behaviour.Behaviour):
 
     def update(self) -> Status:
         """Filter and write the ranking; say what is on top."""
-        candidates: tuple[bb.RankingEntry, ...] = bb.get(self.board, bb.CANDIDATES, ())
+        candidates: tuple[Candidate, ...] = bb.get(self.board, bb.CANDIDATES, ())
         feasible = [entry for entry in candidates if entry.feasible and math.isfinite(entry.score)]
         if self._keep is not None:
             feasible = feasible[: self._keep]

@@ -21,7 +21,8 @@ from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from executive import blackboard as bb
+from executive.records import Blame
+from scorers.candidate import Candidate
 
 #: Failed picks of one object after which the candidates held by it wait.
 MISSED_PICKS = 2
@@ -34,7 +35,7 @@ class Suspects:
     working_ends: set[tuple[str, str | None]] = field(default_factory=set)
     missed_picks: Counter[str] = field(default_factory=Counter)
 
-    def blame(self, blame: bb.Blame | None) -> None:
+    def blame(self, blame: Blame | None) -> None:
         """Remember one failure's blame (None: it pointed at nothing in particular)."""
         if blame is None:
             return
@@ -48,12 +49,12 @@ class Suspects:
         """The objects the hand failed to pick often enough to stop counting on them."""
         return {name for name, misses in self.missed_picks.items() if misses >= MISSED_PICKS}
 
-    def suspected(self, candidate: bb.RankingEntry) -> bool:
+    def suspected(self, candidate: Candidate) -> bool:
         """Whether ``candidate`` needs a blamed object in the role it was blamed for."""
         working_end = (candidate.objects[0], candidate.attachment)
         return working_end in self.working_ends or candidate.objects[-1] in self.unholdable
 
-    def reorder(self, remaining: Iterable[bb.RankingEntry]) -> list[bb.RankingEntry]:
+    def reorder(self, remaining: Iterable[Candidate]) -> list[Candidate]:
         """``remaining`` with the unsuspected first, each group in its original order."""
         remaining = list(remaining)
         fresh = [c for c in remaining if not self.suspected(c)]

@@ -18,6 +18,7 @@ from drivers.errors import ScanFailed
 from drivers.scio.protocol import SPECTRUM_LENGTH, SpectrumReading
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
+from executive.records import Observation
 from macgyver.errors import MacgyverError
 
 
@@ -65,13 +66,13 @@ class Scan(JobSteps):
         self._scans = scans
         self._scan_timeout = scan_timeout
         self._white_reference_timeout = white_reference_timeout
-        self._target: bb.Observation | None = None
+        self._target: Observation | None = None
         self._spectra: list[np.ndarray] = []
 
     def plan(self) -> list[Step]:
         """A white reference if due, then the scans."""
         scio = self.devices.scio
-        target: bb.Observation = self.board.get(bb.SCAN_TARGET)
+        target: Observation = self.board.get(bb.SCAN_TARGET)
         self._target = target
         self._spectra = []
         steps = []
@@ -129,7 +130,7 @@ class LeaveOut(py_trees.behaviour.Behaviour):
 
     def update(self) -> Status:
         """Every tick it runs: record the warning and succeed."""
-        target: bb.Observation = self.board.get(bb.SCAN_TARGET)
+        target: Observation = self.board.get(bb.SCAN_TARGET)
         last = bb.get(self.board, bb.SCAN_ERROR, "no error recorded")
         warning = (
             f"left {target.name!r} out of the ranking: {self._tries} scans failed (last: {last})"

@@ -7,95 +7,41 @@ call, so the tree knows nothing of the models. The real ranker wraps
 thread (:class:`~drivers.jobs.ThreadJob`) because model inference and attachment
 search take seconds.
 
-What a ranker returns is duck-typed (:class:`CandidateLike`), so both
-``scorers.ranking.Candidate`` and :class:`~executive.blackboard.RankingEntry` fit;
-:func:`entry_from_candidate` turns each into a blackboard entry ranked by position.
+What a ranker returns is the record the tree keeps: :class:`scorers.candidate.Candidate`,
+ranked from 1, with why an infeasible one is not to be tried and where a construction's
+parts join.
 """
 
 from __future__ import annotations
 
-import enum
-import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any, Protocol
 
 from py_trees.common import Status
 
-from drivers.arm.protocol import AttachPoint
 from drivers.jobs import Job, ThreadJob
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
+from executive.records import Observation
 from macgyver.errors import MacgyverError
+from scorers.candidate import Candidate
 from scorers.errors import InputError
 
 
-class CandidateLike(Protocol):
-    """What the executive reads of a ranked candidate (extra fields are ignored).
-
-    Optional: ``terms`` (mapping), ``feasible`` (bool, default: score is finite) and
-    ``attachment`` or ``attachment_type`` (a string or an enum with string values).
-    """
-
-    @property
-    def kind(self) -> str: ...
-
-    @property
-    def objects(self) -> Sequence[str]: ...
-
-    @property
-    def score(self) -> float: ...
-
-
 class Ranker(Protocol):
-    """Ranks the candidates for ``action`` with ``observations`` under ``strategy``, best first."""
+    """Ranks the candidates for ``action`` with ``observations`` under ``strategy``, best
+    first, each with its rank (1, 2, ...)."""
 
     def __call__(
-        self, *, action: str, observations: Sequence[bb.Observation], strategy: str
-    ) -> Sequence[CandidateLike]: ...
+        self, *, action: str, observations: Sequence[Observation], strategy: str
+    ) -> Sequence[Candidate]: ...
 
 
-def entry_from_candidate(candidate: CandidateLike, *, rank: int) -> bb.RankingEntry:
-    """A blackboard entry for ``candidate`` at ``rank``; InputError if its kind is unknown."""
-    kind = str(candidate.kind)
-    if kind not in ("substitute", "construction"):
-        raise InputError(
-            f"ranker: candidate {rank} has kind {kind!r} (expected substitute or construction)"
-        )
-    attachment: Any = getattr(candidate, "attachment", None)
-    if attachment is None:
-        attachment = getattr(candidate, "attachment_type", None)
-    score = float(candidate.score)
-    terms: Mapping[str, float | None] = getattr(candidate, "terms", None) or {}
-    feasible = getattr(candidate, "feasible", None)
-    return bb.RankingEntry(
-        rank=rank,
-        kind=kind,  # type: ignore[arg-type]
-        objects=tuple(candidate.objects),
-        score=score,
-        terms={str(key): None if value is None else float(value) for key, value in terms.items()},
-        attachment=_attachment_name(attachment),
-        attachment_points=tuple(
-            AttachPoint(object=str(point.object), point=_xyz(point.point))
-            for point in getattr(candidate, "attachment_points", ()) or ()
-        ),
-        feasible=math.isfinite(score) if feasible is None else bool(feasible),
-    )
-
-
-def _attachment_name(attachment: Any) -> str | None:
-    """The attachment as a name ("pierce"); the joints of a longer chain joined by "+"."""
-    if attachment is None:
-        return None
-    if isinstance(attachment, enum.Enum):
-        return str(attachment.value)
-    if isinstance(attachment, (tuple, list)):
-        return "+".join(str(_attachment_name(item)) for item in attachment)
-    return str(attachment)
-
-
-def _xyz(point: Any) -> tuple[float, float, float]:
-    x, y, z = (float(value) for value in point)
-    return (x, y, z)
+def entry_from_candidate(candidate: Candidate, *, rank: int) -> Candidate:
+    """``candidate`` at ``rank``: kept for executive/bench/sim_trials.py only, until the
+    simulator trials run the real tree (issue 16, one attempt path)."""
+    return replace(candidate, rank=rank)
 
 
 class Score(JobSteps):
@@ -116,7 +62,7 @@ class Score(JobSteps):
         )
         self._ranker = ranker
         self._timeout = timeout
-        self._entries: tuple[bb.RankingEntry, ...] = ()
+        self._candidates: tuple[Candidate, ...] = ()
 
     def plan(self) -> list[Step]:
         """One step: rank. With no observation at all the run ends here."""
@@ -126,7 +72,7 @@ class Score(JobSteps):
         action = self.board.get(bb.ACTION)
         strategy = self.board.get(bb.STRATEGY)
 
-        def start() -> Job[Sequence[CandidateLike]]:
+        def start() -> Job[Sequence[Candidate]]:
             return ThreadJob(
                 lambda token: self._ranker(
                     action=action, observations=observations, strategy=strategy
@@ -144,16 +90,13 @@ class Score(JobSteps):
             )
         ]
 
-    def _keep(self, candidates: Sequence[CandidateLike]) -> None:
-        self._entries = tuple(
-            entry_from_candidate(candidate, rank=index)
-            for index, candidate in enumerate(candidates, start=1)
-        )
+    def _keep(self, candidates: Sequence[Candidate]) -> None:
+        self._candidates = tuple(candidates)
 
     def succeeded(self) -> Status:
         """Write ``candidates``."""
-        self.board.set(bb.CANDIDATES, self._entries)
-        self.feedback_message = f"{len(self._entries)} candidates"
+        self.board.set(bb.CANDIDATES, self._candidates)
+        self.feedback_message = f"{len(self._candidates)} candidates"
         return Status.SUCCESS
 
     def failed(self, error: MacgyverError, step: Step) -> Status:
@@ -189,8 +132,8 @@ class ScorersRanker:
         self._gripper = gripper
 
     def __call__(
-        self, *, action: str, observations: Sequence[bb.Observation], strategy: str
-    ) -> Sequence[CandidateLike]:
+        self, *, action: str, observations: Sequence[Observation], strategy: str
+    ) -> list[Candidate]:
         """Rank; InputError (from the scorers) names a bad observation."""
         from scorers.ranking import ObservedObject, ScoringModels, rank_candidates
 

@@ -25,6 +25,7 @@ from drivers.errors import DeviceFault
 from drivers.jobs import Job, ThreadJob
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
+from executive.records import Observation
 from macgyver.errors import MacgyverError
 
 if TYPE_CHECKING:
@@ -34,7 +35,7 @@ if TYPE_CHECKING:
 class Segmenter(Protocol):
     """Turns one camera frame into the objects on the table (may take a while)."""
 
-    def __call__(self, frame: CameraFrame) -> list[bb.Observation]: ...
+    def __call__(self, frame: CameraFrame) -> list[Observation]: ...
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,7 @@ class TabletopSegmenter:
     params: SegmentationParams | None = None
     capabilities: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
-    def __call__(self, frame: CameraFrame) -> list[bb.Observation]:
+    def __call__(self, frame: CameraFrame) -> list[Observation]:
         """The objects on the table in ``frame``, in the order their first cluster came."""
         from scorers.segmentation import segment_frame
 
@@ -61,7 +62,7 @@ class TabletopSegmenter:
                     name = frame.label_names[counts.most_common(1)[0][0]]
             clusters.setdefault(name, []).append(np.asarray(item.points))
         return [
-            bb.Observation(
+            Observation(
                 name=name, points=np.vstack(parts), capabilities=self.capabilities.get(name, {})
             )
             for name, parts in clusters.items()
@@ -94,7 +95,7 @@ class Segment(JobSteps):
         self._capture_timeout = capture_timeout
         self._segment_timeout = segment_timeout
         self._frame: CameraFrame | None = None
-        self._found: list[bb.Observation] = []
+        self._found: list[Observation] = []
 
     def plan(self) -> list[Step]:
         """Capture, then segment."""
@@ -119,12 +120,12 @@ class Segment(JobSteps):
     def _keep_frame(self, frame: CameraFrame) -> None:
         self._frame = frame
 
-    def _start_segmentation(self) -> Job[list[bb.Observation]]:
+    def _start_segmentation(self) -> Job[list[Observation]]:
         frame = self._frame
         assert frame is not None  # the capture step ran first
         return ThreadJob(lambda token: self._segmenter(frame), description="segment the frame")
 
-    def _keep_objects(self, found: list[bb.Observation]) -> None:
+    def _keep_objects(self, found: list[Observation]) -> None:
         self._found = list(found)
 
     def succeeded(self) -> Status:

@@ -13,6 +13,7 @@ from py_trees.common import Status
 from drivers.errors import DeviceFault
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
+from executive.records import FaultRecord
 from macgyver.errors import MacgyverError
 
 
@@ -74,7 +75,7 @@ class Teardown(JobSteps):
             self.devices.arm.stop()
             self.board.set(
                 bb.FAULT,
-                bb.FaultRecord(
+                FaultRecord(
                     device=self.devices.arm.name, operation=step.description, message=str(error)
                 ),
             )

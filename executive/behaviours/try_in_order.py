@@ -24,6 +24,8 @@ from py_trees.common import Status
 from executive import blackboard as bb
 from executive.behaviours.item_loop import ItemLoop
 from executive.behaviours.postpone import Suspects
+from executive.records import Attempt, AttemptOutcome, Outcome
+from scorers.candidate import Candidate
 
 
 class TryInOrder(ItemLoop):
@@ -62,20 +64,20 @@ class TryInOrder(ItemLoop):
         self.suspects = Suspects()
         super().initialise()
 
-    def _postpone_suspects(self, outcome: bb.AttemptOutcome) -> None:
+    def _postpone_suspects(self, outcome: AttemptOutcome) -> None:
         """Blame what the failure points at; re-order the candidates not tried yet."""
         self.suspects.blame(outcome.blame)
         if self.postpone:
             done = self.items[: self.index + 1]
             self.items = (*done, *self.suspects.reorder(self.items[self.index + 1 :]))
 
-    def started_item(self, item: bb.RankingEntry) -> None:
+    def started_item(self, item: Candidate) -> None:
         """A new candidate: clear the previous outcome, start its clock."""
         self.board.set(bb.ATTEMPT_OUTCOME, None)
         self._started = time.monotonic()
 
-    def _record(self, item: bb.RankingEntry, *, outcome: bb.Outcome, reason: str) -> bb.Attempt:
-        attempt = bb.Attempt(
+    def _record(self, item: Candidate, *, outcome: Outcome, reason: str) -> Attempt:
+        attempt = Attempt(
             rank=item.rank,
             kind=item.kind,
             objects=item.objects,
@@ -86,9 +88,9 @@ class TryInOrder(ItemLoop):
         bb.append(self.board, bb.ATTEMPTS, attempt)
         return attempt
 
-    def after_item(self, item: bb.RankingEntry, child: Status) -> Status:
+    def after_item(self, item: Candidate, child: Status) -> Status:
         """Record the attempt; stop on success, fault or max_attempts, else go on."""
-        written: bb.AttemptOutcome | None = bb.get(self.board, bb.ATTEMPT_OUTCOME)
+        written: AttemptOutcome | None = bb.get(self.board, bb.ATTEMPT_OUTCOME)
         if child == Status.SUCCESS:
             reason = written.reason if written is not None else "the attempt succeeded"
             self._record(item, outcome="success", reason=reason)
@@ -98,9 +100,7 @@ class TryInOrder(ItemLoop):
             return Status.SUCCESS
         if written is None or written.outcome == "success":
             # Validate succeeded but teardown or something after it failed the subtree.
-            written = bb.AttemptOutcome(
-                outcome="failed", reason="the attempt failed after validation"
-            )
+            written = AttemptOutcome(outcome="failed", reason="the attempt failed after validation")
         self._record(item, outcome=written.outcome, reason=written.reason)
         self._postpone_suspects(written)
         tried = len(bb.get(self.board, bb.ATTEMPTS, ()))
@@ -128,6 +128,6 @@ class TryInOrder(ItemLoop):
         self.feedback_message = reason
         return Status.FAILURE
 
-    def interrupted(self, item: bb.RankingEntry) -> None:
+    def interrupted(self, item: Candidate) -> None:
         """Preempted mid-attempt (an abort): the attempt is recorded as failed."""
         self._record(item, outcome="failed", reason="interrupted: the run was aborted")

@@ -14,7 +14,9 @@ from drivers.arm.protocol import ActionOutcome
 from drivers.errors import DeviceFault
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
+from executive.records import AttemptOutcome, Blame
 from macgyver.errors import MacgyverError
+from scorers.candidate import Candidate
 
 
 class Validate(JobSteps):
@@ -35,7 +37,7 @@ class Validate(JobSteps):
         """One step: execute the action."""
         arm = self.devices.arm
         action: str = self.board.get(bb.ACTION)
-        candidate: bb.RankingEntry = self.board.get(bb.CANDIDATE)
+        candidate: Candidate = self.board.get(bb.CANDIDATE)
         self._outcome = None
         return [
             Step(
@@ -55,17 +57,15 @@ class Validate(JobSteps):
         assert self._outcome is not None
         outcome = self._outcome
         verdict = "success" if outcome.success else "failed"
-        candidate: bb.RankingEntry = self.board.get(bb.CANDIDATE)
+        candidate: Candidate = self.board.get(bb.CANDIDATE)
         blame = None
         if not outcome.success and candidate.kind == "construction":
             # Its action part failed even with a handle, held this way; a substitute that
             # fails alone (too short, say) may still work with one, so it blames nothing.
-            blame = bb.Blame(
-                role="work", object=candidate.objects[0], attachment=candidate.attachment
-            )
+            blame = Blame(role="work", object=candidate.objects[0], attachment=candidate.attachment)
         self.board.set(
             bb.ATTEMPT_OUTCOME,
-            bb.AttemptOutcome(outcome=verdict, reason=outcome.reason, blame=blame),
+            AttemptOutcome(outcome=verdict, reason=outcome.reason, blame=blame),
         )
         self.feedback_message = f"{verdict}: {outcome.reason}"
         return Status.SUCCESS if outcome.success else Status.FAILURE
@@ -76,6 +76,6 @@ class Validate(JobSteps):
         if isinstance(error, DeviceFault):
             self.record_fault(error, stop_arm=True)
             reason = f"device fault during {reason}"
-        self.board.set(bb.ATTEMPT_OUTCOME, bb.AttemptOutcome(outcome="failed", reason=reason))
+        self.board.set(bb.ATTEMPT_OUTCOME, AttemptOutcome(outcome="failed", reason=reason))
         self.feedback_message = f"failed: {reason}"
         return Status.FAILURE

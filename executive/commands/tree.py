@@ -13,11 +13,12 @@ from collections.abc import Sequence
 import py_trees
 from rich.text import Text
 
-from executive import blackboard as bb
 from executive.output import Output
+from executive.records import Observation
 from executive.trees.macgyver import create_macgyver_tree
 from executive.trees.structure import tree_structure
 from scorers.actions import ACTIONS, check_action
+from scorers.candidate import Candidate
 from scorers.errors import ConfigError
 
 NAME = "tree"
@@ -44,8 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _display_only_ranker(
-    *, action: str, observations: Sequence[bb.Observation], strategy: str
-) -> list[bb.RankingEntry]:
+    *, action: str, observations: Sequence[Observation], strategy: str
+) -> list[Candidate]:
     raise ConfigError("this tree was built for display only; it has no ranker")
 
 

@@ -25,8 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from executive import blackboard as bb
 from executive.monitoring.snapshot import SCHEMA, TOP, ranking_entry_json
+from executive.records import Attempt, FaultRecord
+from scorers.candidate import Candidate
 from scorers.errors import InputError
 
 FORMAT = "macgyver.recording/1"
@@ -57,11 +58,11 @@ def event_data(kind: str, data: Any) -> Any:
     if kind == "ranking":
         ranking = tuple(data)
         return {"size": len(ranking), "top": [ranking_entry_json(e) for e in ranking[:TOP]]}
-    if isinstance(data, bb.RankingEntry):
+    if isinstance(data, Candidate):
         return ranking_entry_json(data)
-    if isinstance(data, bb.Attempt):
+    if isinstance(data, Attempt):
         return data.to_json()
-    if isinstance(data, bb.FaultRecord):
+    if isinstance(data, FaultRecord):
         return {"device": data.device, "operation": data.operation, "message": data.message}
     if data is None or isinstance(data, bool | int | float | str | dict | list):
         return data

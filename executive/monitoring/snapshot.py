@@ -28,7 +28,9 @@ import numpy as np
 import py_trees
 
 from executive import blackboard as bb
+from executive.records import Attempt, Observation
 from executive.trees.structure import tree_structure
+from scorers.candidate import Candidate
 
 #: Schema name and major version of a snapshot (the ``schema`` field).
 SCHEMA = "macgyver.snapshot/1"
@@ -81,16 +83,16 @@ def summarize(value: Any, *, depth: int = 0) -> dict[str, Any]:
         return {"type": type(value).__name__, "value": _finite(value)}
     if isinstance(value, np.ndarray):
         return _array(value)
-    if isinstance(value, bb.RankingEntry):
-        return {"type": "RankingEntry", "label": value.label(), "score": _finite(value.score)}
-    if isinstance(value, bb.Observation):
+    if isinstance(value, Candidate):
+        return {"type": "Candidate", "label": value.label(), "score": _finite(value.score)}
+    if isinstance(value, Observation):
         return {
             "type": "Observation",
             "name": value.name,
             "points": int(np.asarray(value.points).shape[0]),
             "spectra": int(np.asarray(value.spectra).shape[0]),
         }
-    if isinstance(value, bb.Attempt):
+    if isinstance(value, Attempt):
         return {"type": "Attempt", **value.to_json()}
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return _dataclass(value, depth=depth)
@@ -153,18 +155,12 @@ def _mapping(value: Mapping[Any, Any], *, depth: int) -> dict[str, Any]:
 # -- the ranking, attempts and outcome -------------------------------------------------------
 
 
-def ranking_entry_json(entry: bb.RankingEntry) -> dict[str, Any]:
-    """A ranking entry in a snapshot (without its attachment points' coordinates)."""
-    return {
-        "rank": entry.rank,
-        "kind": entry.kind,
-        "label": entry.label(),
-        "objects": list(entry.objects),
-        "score": _finite(entry.score),
-        "terms": {str(key): _finite(value) for key, value in entry.terms.items()},
-        "attachment": entry.attachment,
-        "feasible": bool(entry.feasible),
-    }
+def ranking_entry_json(entry: Candidate) -> dict[str, Any]:
+    """A candidate in a snapshot: its JSON form (:meth:`Candidate.to_json`, as in
+    ``executive run --json``) with its label, without its attachment points' coordinates."""
+    record = entry.to_json()
+    del record["attachment_points"]
+    return {**record, "label": entry.label()}
 
 
 def outcome_json(report: Any) -> dict[str, Any]:
@@ -336,7 +332,7 @@ class SnapshotBuilder:
         return entries
 
     def _current_candidate(
-        self, attempts: tuple[bb.Attempt, ...], state: str
+        self, attempts: tuple[Attempt, ...], state: str
     ) -> dict[str, Any] | None:
         candidate = bb.read(bb.CANDIDATE)
         if candidate is None or state == "ended":

@@ -135,7 +135,7 @@ def _summary_text(summary: dict[str, Any]) -> str:
         return repr(summary["value"]) if kind == "str" else str(summary["value"])
     if kind == "ndarray":
         return f"array {'x'.join(map(str, summary['shape']))} {summary['dtype']}"
-    if kind == "RankingEntry":
+    if kind in ("Candidate", "RankingEntry"):  # RankingEntry: recordings before the rename
         return f"{summary['label']} ({_score(summary.get('score'))})"
     if kind == "Observation":
         return f"{summary['name']}: {summary['points']} points, {summary['spectra']} spectra"

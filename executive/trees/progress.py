@@ -12,9 +12,10 @@ from __future__ import annotations
 import py_trees
 from rich.markup import escape
 
-from executive import blackboard as bb
 from executive.output import Output
+from executive.records import Attempt
 from executive.trees.run_loop import RunEvent, RunReport
+from scorers.candidate import Candidate
 
 
 class LiveProgress:
@@ -39,7 +40,7 @@ class LiveProgress:
     def on_event(self, event: RunEvent) -> None:
         """The ranking once known, each attempt as it starts and ends, warnings, faults."""
         if event.kind == "ranking":
-            ranking: tuple[bb.RankingEntry, ...] = event.data
+            ranking: tuple[Candidate, ...] = event.data
             self._info(
                 f"ranking: {len(ranking)} feasible candidates; top {min(self.top, len(ranking))}:"
             )
@@ -48,7 +49,7 @@ class LiveProgress:
         elif event.kind == "attempt_started":
             self._info(f"trying {event.data.label()} ...")
         elif event.kind == "attempt_ended":
-            attempt: bb.Attempt = event.data
+            attempt: Attempt = event.data
             self._info(
                 f"  rank {attempt.rank}: {attempt.outcome} after {attempt.seconds:.1f} s ({attempt.reason})"
             )

@@ -42,6 +42,8 @@ from py_trees.common import Status
 
 from drivers.registry import Devices
 from executive import blackboard as bb
+from executive.records import Attempt, FaultRecord
+from scorers.candidate import Candidate
 
 # Exit codes of `executive run` (issue 5): 0 success, 1 nothing worked, 3 device fault;
 # an aborted run exits 130 like any program stopped by Ctrl-C, and one stopped by SIGTERM
@@ -92,14 +94,14 @@ class RunReport:
 
     action: str
     success: bool
-    solution: bb.RankingEntry | None
-    attempts: tuple[bb.Attempt, ...]
+    solution: Candidate | None
+    attempts: tuple[Attempt, ...]
     ranking_size: int
     seconds: float
     end_reason: str
     candidates: int = 0
     warnings: tuple[str, ...] = ()
-    fault: bb.FaultRecord | None = None
+    fault: FaultRecord | None = None
     aborted: bool = False
     abort_reason: str | None = None
     ticks: TickStats = TickStats(count=0, mean_ms=0.0, max_ms=0.0)
@@ -122,16 +124,12 @@ class RunReport:
         end_reason, candidates, warnings, fault, aborted, signal (the signal that aborted
         the run: "SIGINT", "SIGTERM" or null) and ticks.
 
-        ``ranking_size`` counts the feasible candidates (those the loop may try),
-        ``candidates`` everything the ranker returned.
+        ``solution`` is the candidate that worked in the form ``executive rank --json``
+        prints (:meth:`scorers.candidate.Candidate.to_json`). ``ranking_size`` counts the
+        feasible candidates (those the loop may try), ``candidates`` everything the
+        ranker returned.
         """
-        solution = None
-        if self.solution is not None:
-            solution = {
-                "kind": self.solution.kind,
-                "objects": list(self.solution.objects),
-                "rank": self.solution.rank,
-            }
+        solution = None if self.solution is None else self.solution.to_json()
         fault = None
         if self.fault is not None:
             fault = {
@@ -180,7 +178,7 @@ class _EventWatcher:
         self._warnings = 0
         self._fault: Any = None
 
-    def _started_event(self, rank: int, ranking: tuple[bb.RankingEntry, ...]) -> None:
+    def _started_event(self, rank: int, ranking: tuple[Candidate, ...]) -> None:
         assert self._emit is not None
         self._started.add(rank)
         entry = next((entry for entry in ranking if entry.rank == rank), None)

@@ -47,13 +47,13 @@ from drivers.scio.zenoh import ZenohScio
 from drivers.zenoh_common.node import DeviceNode, NodeFaults, serve
 from drivers.zenoh_common.options import ZenohOptions
 from drivers.zenoh_common.session import SESSION_RESOURCE, install_session, open_session
-from executive import blackboard as bb
+from executive.records import Observation
 from executive.trees.macgyver import Timeouts, create_macgyver_tree
 from executive.trees.run_loop import Run, RunReport
 from scorers.errors import ConfigError
 from scorers.rgbd import CameraIntrinsics, RGBDFrame
 from tests import ports
-from tests.tree import FakeCandidate, ScriptedRanker
+from tests.tree import ScriptedRanker, scripted_candidate
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -369,19 +369,19 @@ def test_a_killed_arm_node_fails_the_running_motion_at_once() -> None:
         process.wait(timeout=5)
 
 
-def segmenter(frame: CameraFrame) -> list[bb.Observation]:
+def segmenter(frame: CameraFrame) -> list[Observation]:
     """Three small clouds named like the objects (the frame is ignored)."""
     return [
-        bb.Observation(name=name, points=ref(name, seed=i).points + [0.1 * i, 0, 0])
+        Observation(name=name, points=ref(name, seed=i).points + [0.1 * i, 0, 0])
         for i, name in enumerate(("foam_strip", "stick", "spoon"))
     ]
 
 
 RANKING = (
-    FakeCandidate(
+    scripted_candidate(
         kind="construction", objects=("foam_strip", "stick"), score=1.5, attachment="pierce"
     ),
-    FakeCandidate(kind="substitute", objects=("spoon",), score=1.2),
+    scripted_candidate(kind="substitute", objects=("spoon",), score=1.2),
 )
 
 

@@ -10,10 +10,10 @@ import jsonschema
 import numpy as np
 import pytest
 
-from executive import blackboard as bb
 from executive.monitoring import attach_monitoring
 from executive.monitoring.recorder import read_recording
 from executive.monitoring.snapshot import SCHEMA, SCHEMA_VERSION, load_schema, summarize
+from executive.records import Observation
 from tests.tree import make_run, mock_devices
 
 from . import slow_arm
@@ -98,7 +98,7 @@ def test_a_snapshot_is_only_made_when_a_tick_changes_something(tmp_path: Path) -
 
 
 def test_summaries_stay_small_whatever_the_value() -> None:
-    big = bb.Observation(name="cloud", points=np.zeros((200_000, 3)), spectra=np.ones((3, 331)))
+    big = Observation(name="cloud", points=np.zeros((200_000, 3)), spectra=np.ones((3, 331)))
     values = {
         "observation": big,
         "array": np.arange(1_000_000, dtype=np.float64),

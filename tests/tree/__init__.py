@@ -6,8 +6,9 @@ geometry, and a helper that builds and runs a tree with mock devices.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import replace
 
 import numpy as np
 import py_trees
@@ -17,34 +18,45 @@ from drivers.camera.mock import MockCamera
 from drivers.camera.protocol import CameraFrame
 from drivers.registry import Devices
 from drivers.scio.mock import MockScio
-from executive import blackboard as bb
+from executive.records import Observation
 from executive.trees.macgyver import Timeouts, create_macgyver_tree
 from executive.trees.run_loop import Run, RunReport
+from scorers.candidate import Candidate, CandidateKind
 
 
-@dataclass(frozen=True)
-class FakeCandidate:
-    """What a ranker returns, the shape of scorers' Candidate."""
-
-    kind: str
-    objects: tuple[str, ...]
-    score: float
-    attachment: str | None = None
-    terms: dict[str, float] = field(default_factory=dict)
+def scripted_candidate(
+    *,
+    kind: CandidateKind,
+    objects: tuple[str, ...],
+    score: float,
+    attachment: str | None = None,
+    terms: dict[str, float] | None = None,
+) -> Candidate:
+    """A candidate for a scripted ranking (ranked by :class:`ScriptedRanker`); infeasible
+    when its score is not finite, as the real ranker's."""
+    return Candidate(
+        rank=0,
+        kind=kind,
+        objects=objects,
+        score=score,
+        terms=terms or {},
+        attachment=attachment,
+        feasible=math.isfinite(score),
+    )
 
 
 class ScriptedRanker:
     """Returns its candidates, in order; records what it was asked."""
 
-    def __init__(self, candidates: Sequence[FakeCandidate]) -> None:
+    def __init__(self, candidates: Sequence[Candidate]) -> None:
         self.candidates = list(candidates)
         self.calls: list[tuple[str, tuple[str, ...], str]] = []
 
     def __call__(
-        self, *, action: str, observations: Sequence[bb.Observation], strategy: str
-    ) -> list[FakeCandidate]:
+        self, *, action: str, observations: Sequence[Observation], strategy: str
+    ) -> list[Candidate]:
         self.calls.append((action, tuple(o.name for o in observations), strategy))
-        return list(self.candidates)
+        return [replace(c, rank=rank) for rank, c in enumerate(self.candidates, start=1)]
 
 
 class NamedSegmenter:
@@ -53,10 +65,10 @@ class NamedSegmenter:
     def __init__(self, names: Sequence[str]) -> None:
         self.names = list(names)
 
-    def __call__(self, frame: CameraFrame) -> list[bb.Observation]:
+    def __call__(self, frame: CameraFrame) -> list[Observation]:
         rng = np.random.default_rng(0)
         return [
-            bb.Observation(name=name, points=rng.normal(size=(20, 3)) * 0.02 + [i * 0.1, 0, 0])
+            Observation(name=name, points=rng.normal(size=(20, 3)) * 0.02 + [i * 0.1, 0, 0])
             for i, name in enumerate(self.names)
         ]
 
@@ -65,12 +77,14 @@ OBJECTS = ("foam_strip", "stick", "sponge", "spoon")
 
 # A ranking of four candidates; tests script which of them work.
 RANKING = (
-    FakeCandidate(kind="construction", objects=("sponge", "stick"), score=1.8, attachment="pierce"),
-    FakeCandidate(kind="substitute", objects=("spoon",), score=1.6),
-    FakeCandidate(
+    scripted_candidate(
+        kind="construction", objects=("sponge", "stick"), score=1.8, attachment="pierce"
+    ),
+    scripted_candidate(kind="substitute", objects=("spoon",), score=1.6),
+    scripted_candidate(
         kind="construction", objects=("foam_strip", "stick"), score=1.5, attachment="pierce"
     ),
-    FakeCandidate(kind="substitute", objects=("sponge",), score=1.2),
+    scripted_candidate(kind="substitute", objects=("sponge",), score=1.2),
 )
 
 
@@ -84,7 +98,7 @@ def mock_devices(
 def make_run(
     *,
     devices: Devices,
-    ranking: Sequence[FakeCandidate] = RANKING,
+    ranking: Sequence[Candidate] = RANKING,
     objects: Sequence[str] = OBJECTS,
     max_attempts: int | None = None,
     action: str = "squeegee",

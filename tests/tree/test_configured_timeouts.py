@@ -21,6 +21,7 @@ from executive import blackboard as bb
 from executive.behaviours.validate import Validate
 from executive.config import robot_config
 from executive.trees.macgyver import Timeouts
+from scorers.candidate import Candidate
 from scorers.errors import ConfigError
 from tests.tree import mock_devices
 
@@ -62,7 +63,7 @@ def validate_a_slow_action(
     bb.reset(action="scoop", strategy="direct")
     py_trees.blackboard.Blackboard.set(
         f"{bb.NAMESPACE}/{bb.CANDIDATE}",
-        bb.RankingEntry(rank=1, kind="substitute", objects=("spoon",), score=1.0),
+        Candidate(rank=1, kind="substitute", objects=("spoon",), score=1.0),
     )
     tree.setup(devices=mock_devices(arm=arm))
     ticks = 0

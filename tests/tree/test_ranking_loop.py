@@ -7,7 +7,7 @@ import math
 from drivers.arm.mock import MockArm
 from drivers.errors import AttachmentImpossible, DeviceError, GraspFailed
 
-from . import RANKING, FakeCandidate, finish, make_run, mock_devices
+from . import RANKING, finish, make_run, mock_devices, scripted_candidate
 
 
 def _operations(arm: MockArm) -> list[str]:
@@ -35,11 +35,11 @@ def test_falls_through_after_failed_validations_to_the_first_tool_that_works() -
         "pick:stick", "attach:foam_strip", "execute_action:foam_strip+stick",
     ]  # fmt: skip
     assert report.ranking_size == len(RANKING)
-    assert report.to_json()["solution"] == {
-        "kind": "construction",
-        "objects": ["foam_strip", "stick"],
-        "rank": 3,
-    }
+    solution = report.to_json()["solution"]
+    # The candidate's JSON form, as `executive rank --json` prints it.
+    assert solution == report.solution.to_json()
+    assert solution["kind"] == "construction" and solution["rank"] == 3
+    assert solution["objects"] == ["foam_strip", "stick"] and solution["attachment"] == "pierce"
 
 
 def test_falls_through_after_failed_builds() -> None:
@@ -89,11 +89,11 @@ def test_fails_cleanly_when_the_ranking_is_exhausted() -> None:
 
 
 def test_infeasible_candidates_are_never_tried() -> None:
-    from . import FakeCandidate
+    from . import scripted_candidate
 
     ranking = (
-        FakeCandidate(kind="construction", objects=("sponge", "stick"), score=-math.inf),
-        FakeCandidate(kind="substitute", objects=("spoon",), score=0.9),
+        scripted_candidate(kind="construction", objects=("sponge", "stick"), score=-math.inf),
+        scripted_candidate(kind="substitute", objects=("spoon",), score=0.9),
     )
     arm = MockArm(successful_tools=["spoon"])
     report = finish(make_run(devices=mock_devices(arm=arm), ranking=ranking))
@@ -138,10 +138,14 @@ def test_events_announce_each_attempt_in_order_even_within_one_tick() -> None:
 # -- postponing what a failure blamed ----------------------------------------------------
 
 SPONGE_FIRST = (
-    FakeCandidate(kind="construction", objects=("sponge", "stick"), score=1.9, attachment="pierce"),
-    FakeCandidate(kind="construction", objects=("sponge", "spoon"), score=1.8, attachment="pierce"),
-    FakeCandidate(kind="substitute", objects=("spoon",), score=1.6),
-    FakeCandidate(
+    scripted_candidate(
+        kind="construction", objects=("sponge", "stick"), score=1.9, attachment="pierce"
+    ),
+    scripted_candidate(
+        kind="construction", objects=("sponge", "spoon"), score=1.8, attachment="pierce"
+    ),
+    scripted_candidate(kind="substitute", objects=("spoon",), score=1.6),
+    scripted_candidate(
         kind="construction", objects=("foam_strip", "stick"), score=1.5, attachment="pierce"
     ),
 )
@@ -172,13 +176,13 @@ def test_an_action_part_that_failed_is_tried_again_only_after_fresh_ideas() -> N
 
 def test_an_action_part_that_failed_one_way_is_still_fresh_joined_another_way() -> None:
     ranking = (
-        FakeCandidate(kind="construction", objects=("sponge", "spoon"), score=1.9,
+        scripted_candidate(kind="construction", objects=("sponge", "spoon"), score=1.9,
                       attachment="grasp"),
-        FakeCandidate(kind="construction", objects=("sponge", "foam_strip"), score=1.8,
+        scripted_candidate(kind="construction", objects=("sponge", "foam_strip"), score=1.8,
                       attachment="grasp"),
-        FakeCandidate(kind="construction", objects=("sponge", "stick"), score=1.7,
+        scripted_candidate(kind="construction", objects=("sponge", "stick"), score=1.7,
                       attachment="pierce"),
-        FakeCandidate(kind="substitute", objects=("spoon",), score=1.6),
+        scripted_candidate(kind="substitute", objects=("spoon",), score=1.6),
     )  # fmt: skip
     arm = MockArm(successful_tools=["sponge+stick"])
     report = finish(make_run(devices=mock_devices(arm=arm), ranking=ranking))
@@ -188,7 +192,7 @@ def test_an_action_part_that_failed_one_way_is_still_fresh_joined_another_way() 
 
 def test_a_substitute_that_fails_alone_blames_nothing() -> None:
     ranking = (
-        FakeCandidate(kind="substitute", objects=("sponge",), score=1.9),
+        scripted_candidate(kind="substitute", objects=("sponge",), score=1.9),
         SPONGE_FIRST[0],
         SPONGE_FIRST[2],
     )
@@ -201,7 +205,9 @@ def test_a_substitute_that_fails_alone_blames_nothing() -> None:
 STICK_HELD = (
     SPONGE_FIRST[0],
     SPONGE_FIRST[3],
-    FakeCandidate(kind="construction", objects=("cork", "stick"), score=1.45, attachment="pierce"),
+    scripted_candidate(
+        kind="construction", objects=("cork", "stick"), score=1.45, attachment="pierce"
+    ),
     SPONGE_FIRST[2],
 )
 

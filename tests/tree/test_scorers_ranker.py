@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from drivers.arm.mock import MockArm
 from drivers.scio.mock import MockScio
 from executive import blackboard as bb
 from executive.behaviours.score import ScorersRanker
+from executive.records import Observation
 from scorers.alignment import CanonicalTool
 from scorers.ranking import ScoringModels
 
@@ -78,14 +81,12 @@ def _models() -> ScoringModels:
 class _Segmenter(NamedSegmenter):
     def __call__(self, frame):
         return [
-            bb.Observation(
+            Observation(
                 name="stick",
                 points=_box((0.30, 0.025, 0.025), seed=2),
                 capabilities={"pierces": True},
             ),
-            bb.Observation(
-                name="sponge", points=_box((0.10, 0.08, 0.04), center=(0.3, 0, 0), seed=3)
-            ),
+            Observation(name="sponge", points=_box((0.10, 0.08, 0.04), center=(0.3, 0, 0), seed=3)),
         ]
 
 
@@ -110,4 +111,4 @@ def test_the_real_ranker_feeds_the_loop_with_scorers_candidates() -> None:
     assert report.success and report.solution is not None
     assert report.solution.objects == ("sponge", "stick")
     # The JSON of a real entry is clean (no NaN or inf anywhere).
-    assert "NaN" not in str(pierced[0].to_json()) and "inf" not in str(pierced[0].to_json())
+    json.dumps(pierced[0].to_json(), allow_nan=False)  # raises on NaN or inf

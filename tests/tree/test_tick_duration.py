@@ -16,9 +16,9 @@ from drivers.arm.mock import MockArm
 from drivers.camera.mock import MockCamera
 from drivers.jobs import CancelToken, Job, ThreadJob
 from drivers.scio.mock import MockScio
-from executive import blackboard as bb
+from executive.records import Observation
 
-from . import FakeCandidate, NamedSegmenter, ScriptedRanker, finish, make_run, mock_devices
+from . import NamedSegmenter, ScriptedRanker, finish, make_run, mock_devices, scripted_candidate
 
 DELAY = 0.2
 TICK_BOUND = 0.05
@@ -39,7 +39,7 @@ class ThreadedArm(MockArm):
 
 
 class SlowRanker(ScriptedRanker):
-    def __call__(self, *, action: str, observations: Sequence[bb.Observation], strategy: str):
+    def __call__(self, *, action: str, observations: Sequence[Observation], strategy: str):
         time.sleep(DELAY)  # model inference
         return super().__call__(action=action, observations=observations, strategy=strategy)
 
@@ -52,10 +52,10 @@ class SlowSegmenter(NamedSegmenter):
 
 def test_no_tick_is_blocked_by_a_slow_device() -> None:
     ranking = (
-        FakeCandidate(
+        scripted_candidate(
             kind="construction", objects=("foam_strip", "stick"), score=1.5, attachment="pierce"
         ),
-        FakeCandidate(kind="substitute", objects=("stick",), score=1.0),
+        scripted_candidate(kind="substitute", objects=("stick",), score=1.0),
     )
     devices = mock_devices(
         arm=ThreadedArm(successful_tools=["stick"]),
