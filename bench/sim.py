@@ -22,7 +22,7 @@ sys.path[:] = [entry for entry in sys.path if Path(entry or ".").resolve() != _H
 import numpy as np  # noqa: E402
 import pybullet as p  # noqa: E402
 
-from sim.actions import HeldTool  # noqa: E402
+from sim.held_tool import HeldTool  # noqa: E402
 from sim.validate import validate_in_world  # noqa: E402
 from sim.world import World  # noqa: E402
 

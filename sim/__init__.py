@@ -12,6 +12,14 @@ sim/ knows nothing of py_trees or zenoh; drivers wrap it. One concept per module
 - ``sim.camera``     the RGB-D camera (metric depth, pinhole intrinsics, pose)
 - ``sim.scio``       the SCiO spectrometer simulated from real scans of each material
 - ``sim.scenes``     scene generation and the named demo scenes (``scenes.toml``)
-- ``sim.arm``, ``sim.actions``, ``sim.fixtures``, ``sim.validate``: arm primitives,
-  attachments, action trajectories and the fixtures that judge success by physics
+- ``sim.arm``         the Panda's primitives (move, grasp, release)
+- ``sim.attach``      attachments (pierce, grasp, magnetic) and their physical checks
+- ``sim.surface_sampling``  points on a body's collision shapes
+- ``sim.tool_geometry``     a tool's dimensions in its tool frame (``measure_geometry``)
+- ``sim.held_tool``   rigidly attached bodies used as one tool, and where it is gripped
+- ``sim.wrist``       the force-bounded wrist that carries a held tool along waypoints
+- ``sim.tool_poses``  how a tool is held: rotations and where the grip goes
+- ``sim.tasks``       the action registry: per action (``sim/tasks/<action>.py``) the fixture
+  that judges success by physics, the trajectory and how its tool holds its head
+- ``sim.validate``    one attempt: place the fixture, carry the tool along, judge
 """

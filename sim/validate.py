@@ -1,11 +1,11 @@
 """One validation attempt: with a held tool, place the action's fixture, do the action, judge.
 
-The verdict comes from the physics state of the fixture (``sim.fixtures``), never from what the
+The verdict comes from the physics state of the fixture (``sim.tasks``), never from what the
 tool is called: the trajectory adapts to the tool's measured geometry and the bodies' masses,
 frictions and contact stiffnesses decide what happens.
 
 Simplification: the tool is carried by a force-bounded wrist constraint driven along the
-trajectory (``sim.actions.Wrist``), not by the Panda's joints through IK. The reason is the
+trajectory (``sim.wrist.Wrist``), not by the Panda's joints through IK. The reason is the
 judgement, not reach: the Panda's joints under position control (87 N m) would press a tool
 down with whatever force it takes to follow the path, so a foam hammer head would push the
 nail in statically and a blade would be forced under anything. The wrist's force bound
@@ -29,15 +29,11 @@ import numpy as np
 import pybullet as p
 
 from scorers.errors import InputError
-from sim.actions import (
-    HeldTool,
-    ToolGeometry,
-    Waypoint,
-    Wrist,
-    plan_action,
-)
 from sim.arm import PandaArm
-from sim.fixtures import ACTIONS, Fixture, make_fixture
+from sim.held_tool import HeldTool
+from sim.tasks import ACTIONS, Fixture, make_fixture, plan_action
+from sim.tool_geometry import ToolGeometry
+from sim.wrist import Waypoint, Wrist
 
 if TYPE_CHECKING:
     from sim.world import World

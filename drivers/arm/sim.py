@@ -17,7 +17,7 @@ them; the ObjectRef's points are not needed):
   and among them those whose open hand meets no neighbour, are tried first, and up to
   ``GRIP_TRIES`` are tried before the pick counts as out of reach.
 - ``attach``: the held handle is handed over from the Panda to the force-bounded wrist
-  of ``sim.actions.Wrist`` (the stand-in for a compliant hand that ``sim.validate``
+  of ``sim.wrist.Wrist`` (the stand-in for a compliant hand that ``sim.validate``
   also uses; the Panda's links then pass through the handle and the part) and carried
   by simulated motion until its tool point (pierce tip, jaws, magnet) meets the part's
   attachment point, approaching from outside the part; where the part has moved
@@ -187,7 +187,7 @@ class SimArm(SimDevice):
         self._error: str | None = None
         self._held: tuple[str, ...] = ()
         self._hand_constraint: int | None = None
-        self._wrist: Any = None  # sim.actions.Wrist carrying the handle, once handed over
+        self._wrist: Any = None  # sim.wrist.Wrist carrying the handle, once handed over
         self._tool_end: np.ndarray | None = None  # world point at the tool's working end
         self._filtered: set[tuple[int, int]] = set()  # body pairs whose collisions were cut
 
@@ -568,7 +568,7 @@ class SimArm(SimDevice):
         """Look at the part again once docked and follow it if it moved since the dock
         was planned (it crept on the table or the approach nudged it): the wrist moves by
         as much as the attachment point did, up to ``DOCK_CORRECTIONS`` times."""
-        from sim.actions import Waypoint
+        from sim.wrist import Waypoint
 
         for _ in range(DOCK_CORRECTIONS):
             moved = part.to_world(joint_on_part[None, :])[0] - planned
@@ -693,7 +693,8 @@ class SimArm(SimDevice):
 
     def _hand_over(self, handle: Any, tool_point: np.ndarray) -> Any:
         """The compliant wrist takes the handle from the Panda's fingers."""
-        from sim.actions import HeldTool, Wrist
+        from sim.held_tool import HeldTool
+        from sim.wrist import Wrist
 
         if self._wrist is not None:
             return self._wrist
@@ -766,7 +767,7 @@ class SimArm(SimDevice):
     ) -> Rotation:
         """The tool frame at the joint: pointing into the part (pitched down by ``pitch``),
         the jaws closing across the part's thinnest way."""
-        from sim.actions import tool_rotation
+        from sim.tool_poses import tool_rotation
 
         into = -outward * np.cos(pitch) - np.array([0.0, 0.0, np.sin(pitch)])
         rotation = tool_rotation(into, np.array([0.0, 0.0, 1.0]))
@@ -839,7 +840,7 @@ class SimArm(SimDevice):
 
         ``through``: a body pair whose collisions are cut for the last, horizontal leg.
         """
-        from sim.actions import Waypoint
+        from sim.wrist import Waypoint
 
         high = self._session.world.table_height + CARRY_HEIGHT
         here = wrist.position
@@ -861,7 +862,7 @@ class SimArm(SimDevice):
         wrist.hold(0.2)
 
     def _lift(self, wrist: Any) -> None:
-        from sim.actions import Waypoint
+        from sim.wrist import Waypoint
 
         here = wrist.position
         high = max(self._session.world.table_height + CARRY_HEIGHT, here[2] + 0.12)
@@ -871,7 +872,7 @@ class SimArm(SimDevice):
     # ------------------------------------------------------------------ act, release, reset
 
     def _execute(self, action: str, tool: tuple[str, ...]) -> ActionOutcome:
-        from sim.actions import HeldTool
+        from sim.held_tool import HeldTool
         from sim.validate import validate
 
         if not self._held or set(tool) != set(self._held):

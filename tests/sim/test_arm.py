@@ -127,7 +127,7 @@ def test_reset_home_is_the_one_teleport() -> None:
 def test_the_arm_picks_a_tool_and_hands_it_over_for_the_action() -> None:
     """With a held tool: the Panda picks the screwdriver by its handle, lifts it, and the
     validation takes it from the hand and turns the screw."""
-    from sim.actions import HeldTool
+    from sim.held_tool import HeldTool
     from sim.validate import validate_in_world
 
     with World() as world:

@@ -12,11 +12,14 @@ import pybullet as p
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sim.actions import HeldTool, blade_width, is_broad, measure_geometry, pull_hold
 from sim.attach import AttachmentError, attach
 from sim.bodies import SimObject
-from sim.fixtures import ACTIONS, make_fixture
+from sim.held_tool import HeldTool
 from sim.scenes import Construction, demo_scene, scene_rules
+from sim.tasks import ACTIONS, make_fixture
+from sim.tasks.pulling import pull_hold
+from sim.tasks.squeegee import blade_width
+from sim.tool_geometry import is_broad, measure_geometry
 from sim.validate import Outcome, validate_in_world
 from sim.world import World, yaw_quaternion
 
