@@ -33,6 +33,7 @@ from executive.output import Output
 from executive.trees.run_loop import RunEvent
 from scorers.errors import ConfigError
 from scorers.segmentation import SegmentationParams
+from sim.tasks import ACTIONS as SIM_ACTIONS
 
 if TYPE_CHECKING:
     from drivers.sim_world import SimSession, SimWorldSettings
@@ -43,8 +44,9 @@ if TYPE_CHECKING:
     from executive.trees.run_loop import Run
     from scorers.ranking import ScoringModels
 
-#: The actions a run can do (the simulator's demo scenes and fixtures exist for each).
-RUN_ACTIONS = ("hit", "scoop", "flip", "screw", "rake", "squeegee")
+#: The actions a run can do: those the simulator can judge (its demo scenes and fixtures,
+#: ``sim.tasks``).
+RUN_ACTIONS = SIM_ACTIONS
 
 # The simulated camera renders z-buffer depth with no sensor noise model, and the table
 # top is flat, so its points fit the plane far closer than a real camera's: the sim path

@@ -20,8 +20,13 @@ else:  # pragma: no cover - Python 3.10
 
 ACTIONS: tuple[str, ...] = ("hit", "scoop", "flip", "screw", "rake", "squeegee", "cut", "poke")
 #: The actions a tool can be constructed for (cut and poke only have substitutes); the
-#: simulator has a fixture for each.
+#: simulator judges each (its registry, ``sim.tasks``, says which of ACTIONS it can judge;
+#: tests/sim/test_tasks.py checks the two agree).
 CONSTRUCTION_ACTIONS: tuple[str, ...] = ACTIONS[:6]
+#: Actions whose action part is narrower than their handle (a screwdriver's tip, an awl);
+#: for every other action the head is the wider end (``scorers.alignment`` splits a
+#: canonical tool so).
+NARROW_HEAD_ACTIONS: frozenset[str] = frozenset({"screw", "poke"})
 MATERIALS: tuple[str, ...] = ("metal", "wood", "plastic", "paper", "foam")
 # Materials a piercing handle can go through (DESIGN.md: foam and paper).
 PIERCEABLE_MATERIALS: frozenset[str] = frozenset({"foam", "paper"})

@@ -23,15 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scorers.actions import NARROW_HEAD_ACTIONS
 from scorers.errors import InputError
 
 # Fraction of the tool's length per slice when looking for the head/handle split.
 _SLICES = 24
 # Where the split goes when the cross-section never changes (a straight rod).
 _DEFAULT_HEAD_FRACTION = 0.3
-# Actions whose action part is narrower than their handle (a screwdriver's tip, an awl);
-# for every other action the head is the wider end.
-_NARROW_HEAD_ACTIONS = frozenset({"screw", "poke"})
 _MIN_POINTS = 5
 
 
@@ -104,7 +102,7 @@ class CanonicalTool:
         frame = principal_frame(points)
         local = (points - frame.centroid) @ frame.axes
         if head_mask is None:
-            head_mask = split_head(local, narrow_head=action in _NARROW_HEAD_ACTIONS)
+            head_mask = split_head(local, narrow_head=action in NARROW_HEAD_ACTIONS)
         else:
             head_mask = np.asarray(head_mask, dtype=bool)
             if head_mask.shape != (points.shape[0],):

@@ -28,10 +28,10 @@ from sim.bodies import SimObject
 from sim.catalogue import ObjectSpec, default_catalogue
 from sim.geometry import Geometry, build_geometry
 from sim.materials import material
+from sim.tasks import ACTIONS
 from sim.world import TABLE_EXTENT, TABLE_HEIGHT, World, yaw_quaternion
 
 SCENES_TOML = Path(__file__).with_name("scenes.toml")
-ACTIONS = ("hit", "scoop", "flip", "screw", "rake", "squeegee")
 ATTACHMENTS = ("pierce", "grasp", "magnetic")
 #: How many sets of filler objects make_scene tries before giving up.
 FILLER_DRAWS = 8

@@ -25,8 +25,10 @@ them; the ObjectRef's points are not needed):
   checks the physical conditions (pierceable material, jaw opening, magnets, touching)
   and joins the two bodies, and the tool is lifted. The attachment point is chosen from
   the part's surface: on its long side for tools whose head lies across the handle
-  (hit, rake, squeegee), at its end for tools whose head continues the handle (flip,
-  screw, scoop), on the side whose approach is clear of other objects. The handle
+  (hit, rake, squeegee: their ``sim.tasks`` task says ``head_across_handle``), at its
+  end for tools whose head continues the handle (flip, screw, scoop; a hollow head just
+  under its rim, ``joined_under_rim``), on the side whose approach is clear of other
+  objects. The handle
   comes in level, or pitched down just enough to clear the table.
   Two simplifications, both because pliers and tongs are rigid bodies in the catalogue
   (their jaws do not open): the handle and the part do not collide while they are
@@ -94,10 +96,6 @@ GRIP_TRIES = 5
 #: (about 210 x 70 mm, from 40 mm above the grasp point). A neighbour inside either is hit on
 #: the way down and shoved, so grasps clear of neighbours go first.
 OPEN_HAND = ((0.055, 0.015, -0.005), (0.105, 0.035, 0.04))
-#: Actions whose head lies across the handle (a T) rather than continuing it.
-CROSSWISE_ACTIONS = frozenset({"hit", "rake", "squeegee"})
-#: Actions whose (hollow) head is joined just under its rim rather than at mid-height.
-RIM_ACTIONS = frozenset({"scoop"})
 #: Downward pitches (rad) tried for the handle at the joint, so that it clears the table.
 DOCK_PITCHES = tuple(np.deg2rad(angle) for angle in (0.0, 10.0, 20.0, 30.0, 40.0))
 #: How far (m) the table may push the tool point up from the joint before a steeper pitch is
@@ -608,7 +606,9 @@ class SimArm(SimDevice):
         self, part: Any, handle: Any, attachment: str
     ) -> tuple[np.ndarray, np.ndarray]:
         """The joint's point on the part's surface (world) and the outward direction there."""
-        action = self._session.scene.action
+        from sim.tasks import task
+
+        hold = task(self._session.scene.action)  # how the action's tool holds its head
         local = part.points_local(4096, seed=2)
         _, quat = part.pose()
         rotation = Rotation.from_quat(quat)
@@ -621,7 +621,7 @@ class SimArm(SimDevice):
         if toward_magnets:
             # Its magnets are at known places (a stick's end, a bar's spine): join there.
             candidates = toward_magnets
-        elif action in CROSSWISE_ACTIONS:
+        elif hold.head_across_handle:
             side = np.cross([0.0, 0.0, 1.0], long_axis)
             if "back" in part.anchors:
                 back = part.point("back") - centre_local
@@ -658,7 +658,7 @@ class SimArm(SimDevice):
         reach = along[near_line].max()
         rim = local[near_line & (along > reach - 0.003)]
         point_local = rim.mean(axis=0)
-        if action in RIM_ACTIONS and np.ptp(rim[:, 2]) > 0.03:
+        if hold.joined_under_rim and np.ptp(rim[:, 2]) > 0.03:
             # A hollow head hangs from the handle like a ladle's bowl: join just under its rim.
             point_local[2] = rim[:, 2].max() - 0.01
         else:
