@@ -44,7 +44,7 @@ test: system-deps-test $(VENV)/.installed-dev lint
 	$(BIN)/python -m pytest
 
 bench: system-deps $(VENV)/.installed
-	@for script in bench/*.py; do \
+	@for script in bench/probe_*.py; do \
 		echo "== $$script"; \
 		$(BIN)/python $$script || exit 1; \
 	done

@@ -137,7 +137,7 @@ def test_held_out_parts_score_as_their_type(parts, held_out) -> None:
         print(f"p_part {action:9s} {own.sum()} own heads {scores[own].mean():.3f} "
               f"others {scores[~own].mean():.3f}")  # fmt: skip
         # screw and squeegee have 2 held-out tools each: too few for a mean comparison
-        # (bench/shape_eval.py reports their AUC; the squeegee part classifier is weak).
+        # (bench/probe_shape_eval.py reports their AUC; the squeegee part classifier is weak).
         if own.sum() >= MIN_OWN_HEADS:
             assert scores[own].mean() > scores[~own].mean()
 

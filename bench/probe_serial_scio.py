@@ -6,7 +6,7 @@ the time from ``scan()`` to the checked 331-value reading (the job's thread join
 once, so this is the protocol's and the driver's own cost: framing, CRC, the pty, the
 job thread), the same for a status round trip, and the frame sizes.
 
-    python bench/serial_scio.py [--scans 50]
+    python bench/probe_serial_scio.py [--scans 50]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Time ESF per cloud over the 564 toolweb clouds (PCL 1.13's C++: about 13 ms here).
 
-Run: ``python bench/esf.py [--repeat N] [--limit N]``. Prints the median, mean and
+Run: ``python bench/probe_esf.py [--repeat N] [--limit N]``. Prints the median, mean and
 90th percentile wall time per cloud, the CPU time (less sensitive to other jobs on
 a shared machine), and the median time of each stage.
 """
@@ -96,4 +96,4 @@ if __name__ == "__main__":
     try:
         main()
     except ConfigError as error:
-        raise SystemExit(f"bench/esf.py: {error}") from None
+        raise SystemExit(f"bench/probe_esf.py: {error}") from None

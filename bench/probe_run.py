@@ -1,6 +1,6 @@
 """End-to-end simulated runs: seeded random scenes per action, success rate, attempts, wall time.
 
-Run: ``python bench/run.py [--actions hit,scoop] [--scenes 10] [--objects 10]
+Run: ``python bench/probe_run.py [--actions hit,scoop] [--scenes 10] [--objects 10]
 [--max-attempts K] [--strategy direct] [--in-rank-order] [--shape-model toolweb|sim|PATH]
 [--held-out TRIALS_DIR] [--seeds 3,7] [--details]``. Each run is ``executive run --action A
 --objects N --seed S`` (seeds 0..scenes-1): a fresh simulated world with N random
@@ -21,21 +21,15 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-# bench/ holds a sim.py: keep this folder off the import path so that ``import sim`` finds
-# the package, not that script.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [entry for entry in sys.path if Path(entry or ".").resolve() != _HERE]
-
-from executive.assembly import RUN_ACTIONS  # noqa: E402
-from executive.commands import run as run_command  # noqa: E402
-from executive.output import Output  # noqa: E402
-from macgyver.errors import MacgyverError  # noqa: E402
+from executive.assembly import RUN_ACTIONS
+from executive.commands import run as run_command
+from executive.output import Output
+from macgyver.errors import MacgyverError
 
 TARGET_SUCCESS = 0.9
 TARGET_ATTEMPTS = 3.0

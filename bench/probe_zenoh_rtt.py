@@ -1,6 +1,6 @@
 """Latency of the zenoh device protocol: one command round trip, one spectrum, one frame.
 
-Run: ``python bench/zenoh_rtt.py [--repeats 100] [--same-process]``. A device node serving
+Run: ``python bench/probe_zenoh_rtt.py [--repeats 100] [--same-process]``. A device node serving
 mock devices (no delays) runs in a child process listening on a free loopback port; this
 process connects as the executive does and times, from the call to the job being done:
 

@@ -16,7 +16,7 @@ pierceability (threshold 0.5) of the material model and of the separate pierce
 classifier, and phi_mat suit / not-suit accuracy and AUC per action for the three
 phi_mat modes (expected suitability, the paper's dual networks, their mean).
 
-Run: ``python bench/material_loo.py [--workers 2] [--seed 0] [--folds K]
+Run: ``python bench/probe_material_loo.py [--workers 2] [--seed 0] [--folds K]
 [--protocol both|loo|collections] [--json]``.  Cost: 66 + 2 trainings of the
 material model and the pierce classifier; ``--folds 11`` trains 11 instead of 66.
 """

@@ -1,6 +1,6 @@
 """Cost of one validation attempt per action: wall time and real-time factor, camera off.
 
-Run: ``python bench/sim.py [--repeats N]``. For each action a known-good substitute is laid on
+Run: ``python bench/probe_sim.py [--repeats N]``. For each action a known-good substitute is laid on
 the table of a fresh world and validated (fixture built, action done, physics judged); the
 figures are the median over the repeats. Targets: <= 2 s wall per attempt, real-time factor
 (simulated seconds per wall second) >= 5.

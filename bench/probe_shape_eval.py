@@ -19,7 +19,7 @@ Prints:
 6. with ``--loo``: leave-one-cloud-out AUC for screw and squeegee (2 held-out tools
    each is too few), retraining those two actions' models per fold (a few minutes).
 
-Run: ``python bench/shape_eval.py [--data DIR] [--models DIR] [--loo]``.
+Run: ``python bench/probe_shape_eval.py [--data DIR] [--models DIR] [--loo]``.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ monitor's callback adds after each tick (mean, p99, max, and split into ticks th
 built a snapshot and ticks that did not), and how many snapshots went out. Target
 (issue 7): at most 2 ms added per tick.
 
-    python bench/tick.py [--runs N]
+    python bench/probe_tick.py [--runs N]
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The frame is the synthetic tabletop of tests/synthetic_frames.py (two boxes, two
 cylinders and a bowl; 1.5 mm depth noise, 5 % missing pixels). Run with
-``python bench/segment.py [--runs N]``.
+``python bench/probe_segment.py [--runs N]``.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """A device node under a burst of queries: its threads and memory before, during and after.
 
-Run: ``python bench/node_load.py [--queries 400] [--delay 0.3] [--points N]``. A device
+Run: ``python bench/probe_node_load.py [--queries 400] [--delay 0.3] [--points N]``. A device
 node serving a mock arm (each command takes ``--delay`` seconds) runs in a child process
 on a free loopback port; this process connects as the executive does (holding the node's
 lease) and sends ``--queries`` commands at once, then waits for every answer: ``move_home``,

@@ -9,7 +9,7 @@ shipped models under the default strategy (direct: independent shape scoring, so
 runs once per object) and under the substitution-based one (joint shape scoring:
 one ESF per composite cloud as well).
 
-    python bench/rank.py [--repeat N]
+    python bench/probe_rank.py [--repeat N]
 """
 
 from __future__ import annotations
