@@ -91,8 +91,8 @@ class HeldOutModels:
     """Sim shape models that never saw a trial of a scene's objects, one per scene."""
 
     def __init__(self, trials_dir: Path, objects: int) -> None:
-        from executive.bench import training_trials
-        from executive.bench.sim_shape_training import labelled_trials
+        from executive.datagen import training_trials
+        from executive.datagen.sim_shape_training import labelled_trials
         from scorers.nets import configure_torch
 
         configure_torch()

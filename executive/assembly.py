@@ -13,7 +13,7 @@
 ``executive run`` builds a whole run here (:func:`build_run`); ``executive serve-sim``
 builds the world and its devices (:func:`sim_world_settings`, :func:`create_sim_devices`);
 ``bench/probe_run.py`` goes through ``executive run``; the simulator trials of
-``executive.bench`` take their segmenter, ranker and timeouts from here
+``executive.datagen`` take their segmenter, ranker and timeouts from here
 (:func:`sim_segmenter`, :func:`make_ranker`, :func:`tree_timeouts`).
 """
 

@@ -42,7 +42,7 @@ from typing import Any
 
 import py_trees
 
-# executive/bench/sim_trials.py (one attempt path, in flight elsewhere) still names the
+# executive/datagen/sim_trials.py (one attempt path, in flight elsewhere) still names the
 # records through this module; its replacement by the real tree drops these names.
 from executive.records import Observation  # noqa: F401
 from scorers.candidate import Candidate as RankingEntry  # noqa: F401

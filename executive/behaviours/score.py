@@ -39,7 +39,7 @@ class Ranker(Protocol):
 
 
 def entry_from_candidate(candidate: Candidate, *, rank: int) -> Candidate:
-    """``candidate`` at ``rank``: kept for executive/bench/sim_trials.py only, until the
+    """``candidate`` at ``rank``: kept for executive/datagen/sim_trials.py only, until the
     simulator trials run the real tree (issue 16, one attempt path)."""
     return replace(candidate, rank=rank)
 

@@ -17,5 +17,5 @@ Recorded data (``executive bench construction|substitution|arbitration``):
 - :mod:`executive.bench.plots`: the PNG plot of a summary.
 
 Simulator (``executive bench sim``): :mod:`executive.bench.sim` and
-:mod:`executive.bench.sim_trials`.
+:mod:`executive.datagen.sim_trials`.
 """

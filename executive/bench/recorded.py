@@ -43,7 +43,7 @@ PREFERRED = (CONSTRUCTION, SUBSTITUTION)
 
 # The labelled-objects layout (../shared/data/substitution).
 LABELLED_CLOUDS, LABELLED_SCIO, ACTION_COLUMN = "clouds", "objects_scio.csv", "Action"
-#: How an export made by the simulated SCiO names itself (``executive.bench.examples``).
+#: How an export made by the simulated SCiO names itself (``executive.datagen.examples``).
 SIMULATED_EXPORT = "Macgyver_Sim"
 LABELLED_ACTIONS = ("cut", "flip", "hit", "poke", "rake", "scoop")
 LABELLED_SETS_PER_ACTION = 6

@@ -3,7 +3,7 @@
 For each action, K random simulator scenes of N objects (scene k of action A is
 ``executive run --action A --objects N --seed S+k-1``) are observed and ranked as the
 executive does, and every candidate of the ranking up to rank L is built and validated
-in the simulator (:mod:`executive.bench.sim_trials`), so each scene knows which of its
+in the simulator (:mod:`executive.datagen.sim_trials`), so each scene knows which of its
 first L candidates work. Three orders of trying those same L candidates are compared:
 
 - **ours**: the ranking's order; attempts = rank of the first candidate that works;
@@ -33,7 +33,7 @@ from rich.text import Text
 
 from executive.bench import parallel
 from executive.bench.report import TableData
-from executive.bench.sim_trials import SceneResult, SceneSpec
+from executive.datagen.sim_trials import SceneResult, SceneSpec
 from executive.output import Output
 from scorers.actions import CONSTRUCTION_ACTIONS as ACTIONS
 from scorers.errors import ConfigError
@@ -311,7 +311,7 @@ def _models(shape: str) -> Any:
 
 def _run_one(spec: SceneSpec) -> dict[str, Any]:
     """One scene in a worker, as a checkpoint record (an error is recorded, not raised)."""
-    from executive.bench.sim_trials import run_scene
+    from executive.datagen.sim_trials import run_scene
     from macgyver.errors import MacgyverError
 
     started = time.perf_counter()

@@ -103,7 +103,7 @@ def _train_shape(data: Path, out_dir: Path, seed: int, progress, args) -> dict:
 
 
 def _train_sim_shape(data: Path | None, out_dir: Path, seed: int, progress, args) -> dict:
-    from executive.bench.sim_shape_training import train_sim_shape
+    from executive.datagen.sim_shape_training import train_sim_shape
 
     return train_sim_shape(
         args.trials,

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from executive.bench import examples as generator
+from executive.datagen import examples as generator
 from scorers.attachment import load_capabilities
 from scorers.io.ply import read_ply
 from scorers.io.scio import read_scio_csv

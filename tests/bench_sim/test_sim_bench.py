@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from executive.bench import sim
-from executive.bench.sim_trials import SceneResult, SceneSpec, Trial
+from executive.datagen.sim_trials import SceneResult, SceneSpec, Trial
 from executive.output import Output
 
 

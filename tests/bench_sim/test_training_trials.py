@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from executive.bench import training_trials as tt
+from executive.datagen import training_trials as tt
 from scorers.errors import InputError
 from scorers.sim_shape import DESCRIPTOR_SIZE
 

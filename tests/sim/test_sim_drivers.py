@@ -369,7 +369,7 @@ def _built_in_scene(
     """Pick ``handle`` and attach ``part`` to it by magnets in scene (action, seed) and yield
     the devices, their world still open (errors raised propagate). ``nudge(world)``, if
     given, runs between the pick and the attach."""
-    from executive.bench.sim_trials import SceneSession, SimDevices
+    from executive.datagen.sim_trials import SceneSession, SimDevices
     from sim.scenes import make_scene
 
     devices = SimDevices(

@@ -1,6 +1,6 @@
 """``executive train sim-shape``: simulator trials in, the sim-domain shape model out.
 
-1. Run (or complete) the training scenes of :mod:`executive.bench.training_trials`.
+1. Run (or complete) the training scenes of :mod:`executive.datagen.training_trials`.
 2. Turn every observed object into a descriptor (ESF + extents) and every usable trial
    into a labelled example.
 3. Validate with whole objects held out (the model of each fold never saw a trial that
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from executive.bench import training_trials
+from executive.datagen import training_trials
 from scorers import modelio
 from scorers.sim_shape import MODEL_NAME, payload
 from scorers.training import sha256_file

@@ -93,14 +93,14 @@ def choose_constructions(
 def run_training_scene(spec: TrainingScene, *, models: Any, out_dir: Path) -> dict[str, Any]:
     """Observe, rank and try ``spec``'s candidates; write the points; return the record."""
     from executive.assembly import make_ranker, tree_timeouts
-    from executive.bench.sim_trials import (
+    from executive.config import robot_config
+    from executive.datagen.sim_trials import (
         SceneSession,
         SimDevices,
         feasible_ranking,
         observe,
         try_candidate,
     )
-    from executive.config import robot_config
     from sim.scenes import make_scene
 
     started = time.perf_counter()

@@ -1,6 +1,6 @@
 """Generate the example recorded dataset (``examples/``) from the simulator.
 
-Run: ``python -m executive.bench.examples --out examples/ --seed 0``. Deterministic for
+Run: ``python -m executive.datagen.examples --out examples/ --seed 0``. Deterministic for
 a seed. It writes the recorded-data format of ``docs/benchmarks.md``:
 
 - ``objects/NAME.ply``: every catalogue object (``sim/objects.toml``), alone on the
@@ -179,7 +179,7 @@ def margin(trial: Any) -> float:
 
 
 def _check(devices: Any, action: str, options: Iterable[tuple[str, tuple[str, ...], Any]]):
-    from executive.bench.sim_trials import validate_known
+    from executive.datagen.sim_trials import validate_known
 
     checked = []
     for kind, objects, attachment in options:
@@ -230,7 +230,7 @@ def check_scene(
     ``every_substitute`` (arbitration): a scene without a known-good substitute, every
     object of it validated as a substitute; the best of them is the substitution truth.
     """
-    from executive.bench.sim_trials import SceneSession, SimDevices
+    from executive.datagen.sim_trials import SceneSession, SimDevices
     from sim.scenes import make_scene
 
     with_substitute = kind == "substitution" or (kind == "arbitration" and not every_substitute)
@@ -401,7 +401,7 @@ def readme(
         f"Regenerate (deterministic for a seed; it took {MEASURED_MINUTES}):",
         "",
         "```",
-        f"python -m executive.bench.examples --out examples/ --seed {summary['seed']}",
+        f"python -m executive.datagen.examples --out examples/ --seed {summary['seed']}",
         "```",
         "",
         "## Contents",
