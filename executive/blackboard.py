@@ -42,11 +42,6 @@ from typing import Any
 
 import py_trees
 
-# executive/datagen/sim_trials.py (one attempt path, in flight elsewhere) still names the
-# records through this module; its replacement by the real tree drops these names.
-from executive.records import Observation  # noqa: F401
-from scorers.candidate import Candidate as RankingEntry  # noqa: F401
-
 NAMESPACE = "/macgyver"
 
 ACTION = "action"

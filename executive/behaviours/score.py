@@ -15,7 +15,6 @@ parts join.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
 from typing import Any, Protocol
 
 from py_trees.common import Status
@@ -36,12 +35,6 @@ class Ranker(Protocol):
     def __call__(
         self, *, action: str, observations: Sequence[Observation], strategy: str
     ) -> Sequence[Candidate]: ...
-
-
-def entry_from_candidate(candidate: Candidate, *, rank: int) -> Candidate:
-    """``candidate`` at ``rank``: kept for executive/datagen/sim_trials.py only, until the
-    simulator trials run the real tree (issue 16, one attempt path)."""
-    return replace(candidate, rank=rank)
 
 
 class Score(JobSteps):

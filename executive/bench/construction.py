@@ -22,7 +22,7 @@ from executive.bench.metrics import summarize_ranks
 from executive.bench.parallel import WorkerState
 from executive.bench.ranked import mean_seconds, ranked_set_record
 from executive.bench.recorded import CONSTRUCTION, BenchSet
-from scorers.ranking import Candidate
+from scorers.candidate import Candidate
 
 KIND = CONSTRUCTION
 FULL = "shape + material + attachment"

@@ -15,7 +15,8 @@ import numpy as np
 from executive.bench.metrics import index_of, random_ranks, rank_of
 from executive.bench.parallel import WorkerState
 from executive.bench.recorded import BenchSet
-from scorers.ranking import Candidate, rank_candidates
+from scorers.candidate import Candidate
+from scorers.ranking import rank_candidates
 
 ConditionScores = Callable[[list[Candidate]], dict[str, np.ndarray]]
 

@@ -17,7 +17,7 @@ from executive.bench.metrics import summarize_ranks
 from executive.bench.parallel import WorkerState
 from executive.bench.ranked import mean_seconds, ranked_set_record
 from executive.bench.recorded import SUBSTITUTION, BenchSet
-from scorers.ranking import Candidate
+from scorers.candidate import Candidate
 
 KIND = SUBSTITUTION
 COMBINED = "shape + material"

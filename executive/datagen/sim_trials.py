@@ -16,14 +16,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from drivers.arm.protocol import ObjectRef
 from drivers.jobs import Job, wait
 from drivers.sim_world import SimSession as SimSessionBase
-from executive import blackboard as bb
+from executive.records import Observation
 from macgyver.errors import MacgyverError
+from scorers.candidate import Candidate
 
 #: Scan tries per object before it is left out (the tree's Retry: 1 + scan_retries).
 SCAN_TRIES = 3
@@ -168,7 +169,7 @@ def _finish(job: Job[Any], timeout: float | None) -> Any:
     return wait(job, timeout=(timeout if timeout is not None else 600.0) + JOB_SLACK)
 
 
-def observe(devices: SimDevices, *, timeouts: Any) -> tuple[list[bb.Observation], list[str]]:
+def observe(devices: SimDevices, *, timeouts: Any) -> tuple[list[Observation], list[str]]:
     """Capture, segment and scan as the tree's Segment and scan loop do: the observations
     (points, spectra, catalogue capabilities) and the warnings of objects left out."""
     from executive.assembly import sim_segmenter
@@ -189,7 +190,7 @@ def observe(devices: SimDevices, *, timeouts: Any) -> tuple[list[bb.Observation]
                 error = str(failure)
                 continue
             observations.append(
-                bb.Observation(
+                Observation(
                     name=segment.name,
                     points=segment.points,
                     spectra=spectrum[None, :],
@@ -203,23 +204,20 @@ def observe(devices: SimDevices, *, timeouts: Any) -> tuple[list[bb.Observation]
 
 
 def feasible_ranking(
-    ranker: Any, action: str, observations: Sequence[bb.Observation], strategy: str
-) -> list[bb.RankingEntry]:
+    ranker: Any, action: str, observations: Sequence[Observation], strategy: str
+) -> list[Candidate]:
     """The ranking the tree would try: ranker output as blackboard entries, infeasible
     ones dropped (Arbitrate's filter), ranks as the ranker gave them."""
-    from executive.behaviours.score import entry_from_candidate
-
     candidates = ranker(action=action, observations=observations, strategy=strategy)
     entries = [
-        entry_from_candidate(candidate, rank=index)
-        for index, candidate in enumerate(candidates, start=1)
+        replace(candidate, rank=index) for index, candidate in enumerate(candidates, start=1)
     ]
     return [entry for entry in entries if entry.feasible and math.isfinite(entry.score)]
 
 
 def try_candidate(
     devices: SimDevices,
-    entry: bb.RankingEntry,
+    entry: Candidate,
     refs: Mapping[str, ObjectRef],
     action: str,
     *,
@@ -357,7 +355,7 @@ def validate_known(
     for name in objects:
         points = world.objects[name].points_world(512, seed=0)
         refs[name] = ObjectRef(name=name, centroid=tuple(points.mean(axis=0)), points=points)
-    entry = bb.RankingEntry(
+    entry = Candidate(
         rank=0,
         kind=kind,
         objects=tuple(objects),
