@@ -10,6 +10,7 @@ ended is an :class:`AttemptOutcome` (with the :class:`Blame` it points at), then
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -77,17 +78,23 @@ class AttemptOutcome:
 
     ``blame``: the object the failure points at, when one does (a pick that failed, an
     action that ran and did not work); the ranking loop postpones candidates that need
-    that object in that role again.
+    that object in that role again. ``measurements``: what the judge of the action
+    measured (``value`` and ``threshold``, as the arm's ActionResult gives them).
     """
 
     outcome: Outcome
     reason: str
     blame: Blame | None = None
+    measurements: Mapping[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
 class Attempt:
-    """One finished attempt: which candidate, how it ended and why, how long it took."""
+    """One finished attempt: which candidate, how it ended and why, how long it took.
+
+    ``attachment``, ``score`` (the candidate's) and ``measurements`` (the outcome's) are
+    what the simulator trials record beside; ``executive run --json`` does not show them.
+    """
 
     rank: int
     kind: CandidateKind
@@ -95,6 +102,9 @@ class Attempt:
     outcome: Outcome
     reason: str
     seconds: float
+    attachment: str | None = None
+    score: float | None = None
+    measurements: Mapping[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """The attempt as in ``executive run --json``."""

@@ -11,6 +11,10 @@ structure. After a failure the candidates not tried yet are re-ordered so that t
 needing an object the failure blamed come last (:mod:`executive.behaviours.postpone`).
 It stops at the first success, after ``max_attempts`` attempts, when the
 ranking is exhausted, or when a device fault was recorded (the arm was stopped).
+With ``go_on`` (the simulator trials: which candidates work, not only the first), a
+success does not stop it: the first success is the solution and the loop goes on to
+``max_attempts`` or the ranking's end; the child must then leave the workspace clear
+after a success as after a failure.
 """
 
 from __future__ import annotations
@@ -42,12 +46,14 @@ class TryInOrder(ItemLoop):
         child: py_trees.behaviour.Behaviour,
         max_attempts: int | None = None,
         postpone: bool = True,
+        go_on: bool = False,
     ) -> None:
         if max_attempts is not None and max_attempts < 1:
             raise ValueError(f"max_attempts must be >= 1 or None, got {max_attempts}")
         super().__init__(name=name, child=child, source=bb.RANKING, target=bb.CANDIDATE)
         self.max_attempts = max_attempts
         self.postpone = postpone
+        self.go_on = go_on
         self.suspects = Suspects()
         self.board.register_key(key=bb.ATTEMPT_OUTCOME, access=py_trees.common.Access.WRITE)
         for key in (bb.ATTEMPTS, bb.SOLUTION, bb.END_REASON):
@@ -76,7 +82,14 @@ class TryInOrder(ItemLoop):
         self.board.set(bb.ATTEMPT_OUTCOME, None)
         self._started = time.monotonic()
 
-    def _record(self, item: Candidate, *, outcome: Outcome, reason: str) -> Attempt:
+    def _record(
+        self,
+        item: Candidate,
+        *,
+        outcome: Outcome,
+        reason: str,
+        written: AttemptOutcome | None = None,
+    ) -> Attempt:
         attempt = Attempt(
             rank=item.rank,
             kind=item.kind,
@@ -84,43 +97,61 @@ class TryInOrder(ItemLoop):
             outcome=outcome,
             reason=reason,
             seconds=time.monotonic() - self._started,
+            attachment=item.attachment,
+            score=item.score,
+            measurements=dict(written.measurements) if written is not None else {},
         )
         bb.append(self.board, bb.ATTEMPTS, attempt)
         return attempt
 
     def after_item(self, item: Candidate, child: Status) -> Status:
-        """Record the attempt; stop on success, fault or max_attempts, else go on."""
+        """Record the attempt; stop on success (unless ``go_on``), fault or max_attempts,
+        else go on."""
         written: AttemptOutcome | None = bb.get(self.board, bb.ATTEMPT_OUTCOME)
         if child == Status.SUCCESS:
             reason = written.reason if written is not None else "the attempt succeeded"
-            self._record(item, outcome="success", reason=reason)
-            self.board.set(bb.SOLUTION, item)
-            self.board.set(bb.END_REASON, f"{item.label()} worked")
+            self._record(item, outcome="success", reason=reason, written=written)
+            if bb.get(self.board, bb.SOLUTION) is None:
+                self.board.set(bb.SOLUTION, item)
+                self.board.set(bb.END_REASON, f"{item.label()} worked")
             self.feedback_message = f"success with {item.label()}"
-            return Status.SUCCESS
-        if written is None or written.outcome == "success":
-            # Validate succeeded but teardown or something after it failed the subtree.
-            written = AttemptOutcome(outcome="failed", reason="the attempt failed after validation")
-        self._record(item, outcome=written.outcome, reason=written.reason)
-        self._postpone_suspects(written)
+            if not self.go_on:
+                return Status.SUCCESS
+        else:
+            if written is None or written.outcome == "success":
+                # Validate succeeded but teardown or something after it failed the subtree.
+                written = AttemptOutcome(
+                    outcome="failed", reason="the attempt failed after validation"
+                )
+            self._record(item, outcome=written.outcome, reason=written.reason, written=written)
+            self._postpone_suspects(written)
+        solved = bb.get(self.board, bb.SOLUTION) is not None
         tried = len(bb.get(self.board, bb.ATTEMPTS, ()))
         if bb.get(self.board, bb.FAULT) is not None:
             self.feedback_message = f"stopped by a device fault during {item.label()}"
             return Status.FAILURE
         if self.max_attempts is not None and tried >= self.max_attempts:
-            self.board.set(
-                bb.END_REASON,
-                f"stopped after {tried} attempts (max attempts {self.max_attempts}); none worked",
-            )
+            if not solved:
+                self.board.set(
+                    bb.END_REASON,
+                    f"stopped after {tried} attempts (max attempts {self.max_attempts}); "
+                    "none worked",
+                )
             self.feedback_message = f"max attempts ({self.max_attempts}) reached"
-            return Status.FAILURE
+            return Status.SUCCESS if solved else Status.FAILURE
         if self.next_item():
-            self.feedback_message = f"falling through to {self.describe(self.current)}"
+            self.feedback_message = f"going on to {self.describe(self.current)}"
+            if not solved:
+                self.feedback_message = f"falling through to {self.describe(self.current)}"
             return Status.RUNNING
         return self.exhausted()
 
     def exhausted(self) -> Status:
-        """Every candidate failed (or there were none)."""
+        """The ranking's end: every candidate failed (or there were none), or, going
+        on after a success, the solution stands."""
+        if bb.get(self.board, bb.SOLUTION) is not None:
+            self.feedback_message = f"tried all {len(self.items)} candidates"
+            return Status.SUCCESS
         reason = f"the ranking is exhausted: all {len(self.items)} candidates failed"
         if not self.items:
             reason = "the ranking is empty"

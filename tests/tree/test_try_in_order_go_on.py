@@ -1,0 +1,93 @@
+"""TryInOrder with go_on: a success does not stop the loop, the first success is the solution."""
+
+from __future__ import annotations
+
+import py_trees
+
+from drivers.arm.mock import MockArm
+from executive.behaviours.build import Build
+from executive.behaviours.drop_infeasible import DropInfeasible
+from executive.behaviours.score import Score
+from executive.behaviours.segment import Segment
+from executive.behaviours.teardown import Teardown
+from executive.behaviours.try_in_order import TryInOrder
+from executive.behaviours.validate import Validate
+from executive.trees.macgyver import create_scan_subtree
+from executive.trees.run_loop import Run
+
+from . import OBJECTS, RANKING, NamedSegmenter, ScriptedRanker, finish, mock_devices
+
+
+def _go_on_run(arm: MockArm, *, max_attempts: int | None) -> Run:
+    """The macgyver tree's steps, with an attempt that tears down after a success too."""
+    attempt = py_trees.composites.Selector(
+        name="Attempt",
+        memory=True,
+        children=[
+            py_trees.composites.Sequence(
+                name="Build, validate, tear down",
+                memory=True,
+                children=[Build(), Validate(), Teardown()],
+            ),
+            py_trees.composites.Sequence(
+                name="Recover",
+                memory=True,
+                children=[Teardown(), py_trees.behaviours.Failure(name="Fall through")],
+            ),
+        ],
+    )
+    root = py_trees.composites.Sequence(
+        name="Trials",
+        memory=True,
+        children=[
+            Segment(segmenter=NamedSegmenter(OBJECTS)),
+            create_scan_subtree(),
+            Score(ranker=ScriptedRanker(RANKING)),
+            DropInfeasible(),
+            TryInOrder(child=attempt, max_attempts=max_attempts, postpone=False, go_on=True),
+        ],
+    )
+    print(py_trees.display.unicode_tree(root))
+    return Run(
+        root=root,
+        devices=mock_devices(arm=arm),
+        action="squeegee",
+        timeout=20.0,
+        handle_sigint=False,
+    )
+
+
+def test_goes_on_after_a_success_up_to_max_attempts() -> None:
+    arm = MockArm(successful_tools=["spoon", "foam_strip+stick"])
+    report = finish(_go_on_run(arm, max_attempts=3))
+
+    assert report.success and report.solution is not None and report.solution.rank == 2
+    assert [(a.rank, a.outcome) for a in report.attempts] == [
+        (1, "failed"),
+        (2, "success"),
+        (3, "success"),
+    ]
+    assert "worked" in report.end_reason
+    # The candidate's attachment and score are kept beside the outcome.
+    assert report.attempts[2].attachment == "pierce" and report.attempts[2].score == 1.5
+    # Every attempt, the successes too, was torn down before the next one.
+    operations = [operation for operation, _ in arm.calls]
+    assert operations.count("release") == operations.count("reset_workspace") == 3
+    assert operations[-2:] == ["release", "reset_workspace"]
+
+
+def test_goes_on_to_the_end_of_the_ranking_and_fails_when_nothing_worked() -> None:
+    arm = MockArm()
+    report = finish(_go_on_run(arm, max_attempts=None))
+
+    assert not report.success and report.solution is None
+    assert [a.rank for a in report.attempts] == [1, 2, 3, 4]
+    assert "exhausted" in report.end_reason
+
+
+def test_goes_on_to_the_end_of_the_ranking_after_a_success() -> None:
+    arm = MockArm(successful_tools=["sponge+stick"])
+    report = finish(_go_on_run(arm, max_attempts=None))
+
+    assert report.success and report.solution is not None and report.solution.rank == 1
+    assert [a.outcome for a in report.attempts] == ["success", "failed", "failed", "failed"]
