@@ -1,6 +1,6 @@
 """Training the sim-domain shape model on physics-labelled simulator trials.
 
-The examples are the trials of :mod:`executive.bench.training_trials`: an object tried
+The examples are the trials of :mod:`executive.datagen.training_trials`: an object tried
 alone as a substitute for an action (label: it worked), or a construction of an action
 part and a handle (label: it worked). One network gives every object 18 logits, one per
 (role, action) (:mod:`scorers.sim_shape`); the loss is the binary cross-entropy of
