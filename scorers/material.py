@@ -315,8 +315,13 @@ class MaterialModel:
         return self._five(self.class_probabilities(spectra, what=what))
 
     def _five(self, probs: np.ndarray) -> np.ndarray:
+        """The five materials' share of each distribution, renormalised.  A scan that is
+        "other" beyond float precision (all five ~0 after a sharpening temperature)
+        gets the uniform distribution over the five, not a sum below 1."""
         five = probs[:, [self.classes.index(m) for m in MATERIALS]]
-        return five / np.maximum(five.sum(axis=1, keepdims=True), 1e-12)
+        total = five.sum(axis=1, keepdims=True)
+        uniform = np.full_like(five, 1.0 / len(MATERIALS))
+        return np.where(total > 0, five / np.where(total > 0, total, 1.0), uniform)
 
     def _class_vector(self, materials: frozenset[str]) -> np.ndarray:
         return np.array([1.0 if c in materials else 0.0 for c in self.classes])

@@ -195,15 +195,18 @@ def test_corrupt_model_file_is_an_input_error_naming_it(tmp_path):
 def test_held_out_foam_suits_squeegee_and_metal_suits_hit(data_dir, monkeypatch):
     """Smoke test of training: two objects never seen in training score as they should.
 
-    Kept small: a reduced table (two label sets instead of four: two networks) and
-    60 training steps instead of the recipe's 150.
+    Kept small: a reduced table (two label sets instead of four: two networks),
+    60 training steps instead of the recipe's 150, and no temperature (its five
+    inner trainings; tests/test_material_calibration.py covers it).
     """
     monkeypatch.setitem(material_training.DUAL_HYPER, "steps", 60)
     scans = load_scans(data_dir)
     foam, metal = "everyday_objects/styrofoam_block", "objects_scio/Metal_rake"
     held_out = np.isin(scans.objects, [foam, metal])
     table = {a: frozenset({"foam"} if a == "squeegee" else {"metal", "wood"}) for a in ACTIONS}
-    model = fit_material_model(scans.subset(~held_out), table, seed=0, with_dual=False)
+    model = fit_material_model(
+        scans.subset(~held_out), table, seed=0, with_dual=False, calibrate=False
+    )
     foam_scans = scans.spectra[scans.objects == foam]
     metal_scans = scans.spectra[scans.objects == metal]
     squeegee = model.phi_mat_objects([foam_scans, metal_scans], "squeegee")
