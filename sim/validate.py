@@ -31,7 +31,8 @@ import pybullet as p
 from scorers.errors import InputError
 from sim.arm import PandaArm
 from sim.held_tool import HeldTool
-from sim.tasks import ACTIONS, Fixture, make_fixture, plan_action
+from sim.tasks import ACTIONS, make_fixture, plan_action
+from sim.tasks.fixture import Fixture
 from sim.tool_geometry import ToolGeometry
 from sim.wrist import Waypoint, Wrist
 

@@ -606,9 +606,9 @@ class SimArm(SimDevice):
         self, part: Any, handle: Any, attachment: str
     ) -> tuple[np.ndarray, np.ndarray]:
         """The joint's point on the part's surface (world) and the outward direction there."""
-        from sim.tasks import task
+        from sim.tasks import task_for
 
-        hold = task(self._session.scene.action)  # how the action's tool holds its head
+        hold = task_for(self._session.scene.action)  # how the action's tool holds its head
         local = part.points_local(4096, seed=2)
         _, quat = part.pose()
         rotation = Rotation.from_quat(quat)
