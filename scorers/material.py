@@ -14,7 +14,7 @@ phi_mat is the *expected* suitability: the probability, under that distribution,
 the material suits the action (``scorers/data/action_materials.toml``), and the
 pierceability is the probability of a pierceable material (foam, paper).  One
 confident wrong read then lowers a candidate instead of zeroing it.  Measured with
-objects and whole collections held out (``bench/material_loo.py``), this separates
+objects and whole collections held out (``bench/probe_material_loo.py``), this separates
 suitable from unsuitable objects better than the paper's dual networks, which stay in
 the model (``phi_mode="dual"``, or ``"mean"`` of both):
 

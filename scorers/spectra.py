@@ -10,7 +10,7 @@ Preprocessing (``SpectrumPreprocessor``), in order:
 3. per-wavelength standardisation with the training set's mean and std.
 
 The defaults were chosen by leave-one-object-out accuracy on the real scans (see
-``bench/material_loo.py`` and the model cards).  Augmentation (``augment_spectra``)
+``bench/probe_material_loo.py`` and the model cards).  Augmentation (``augment_spectra``)
 imitates what changes between two scans of one object: sensor noise, a baseline
 offset and slope (distance, ambient light), and a multiplicative gain (angle,
 white-reference drift).  It works on raw reflectance, before preprocessing.

@@ -24,14 +24,14 @@ inner training set (the single paper object) is left out of the fit: that measur
 the class's absence, not the confidence.  The NLL is that of what the model outputs
 for an object: each scan's distribution blended with the prior by the familiarity
 (fitted on the inner training set), averaged over the object's scans.  Measured on
-held-out objects and collections (``bench/material_loo.py``), the per-scan NLL
+held-out objects and collections (``bench/probe_material_loo.py``), the per-scan NLL
 before the blend (the textbook recipe) picked T > 1 and made the held-out
 calibration worse: the mean over an object's scans and the prior blend already
 soften the distribution, and the held-out objects were under-confident.
 
 Validation: objects are held out whole.  ``train_material`` reports a seeded
 5-fold split grouped by object (cheap enough for every training run);
-``bench/material_loo.py`` runs the full leave-one-object-out evaluation with the
+``bench/probe_material_loo.py`` runs the full leave-one-object-out evaluation with the
 same code (``evaluate_held_out``).
 """
 
@@ -111,7 +111,7 @@ CLASSIFIER_HYPER = {
     "ensemble": 5,  # members with different seeds; their mean distribution is used
 }
 #: phi_mat from the class distribution ("expected"), the dual networks, or their mean;
-#: chosen by held-out objects and collections (bench/material_loo.py).
+#: chosen by held-out objects and collections (bench/probe_material_loo.py).
 PHI_MODE = "expected"
 VALIDATION_FOLDS = 5
 #: Temperature scaling of the classifier ensemble, fitted on out-of-fold predictions
