@@ -29,7 +29,7 @@ from pathlib import Path
 from executive.assembly import RUN_ACTIONS
 from executive.commands import run as run_command
 from executive.output import Output
-from macgyver.errors import MacgyverError
+from scorers.errors import MacgyverError
 
 TARGET_SUCCESS = 0.9
 TARGET_ATTEMPTS = 3.0

@@ -15,7 +15,7 @@ Every message names the device, the operation and what a person can do about it.
 
 from __future__ import annotations
 
-from macgyver.errors import MacgyverError
+from scorers.errors import MacgyverError
 
 
 class DeviceFault(MacgyverError):

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from executive import __version__
 from executive.commands import load_commands
 from executive.output import Output
-from macgyver.errors import MacgyverError
+from scorers.errors import MacgyverError
 
 DESCRIPTION = (
     "macgyver: a behaviour-tree executive for a robot arm that improvises tools "

@@ -1,15 +1,27 @@
-"""Bad input and bad configuration: the two error families every layer raises.
+"""The root of every error macgyver raises on purpose, and the two families every layer
+raises: bad input and bad configuration.
 
-Both derive from ``macgyver.errors.MacgyverError``, whose module lays out the whole
-taxonomy; the CLI turns them into one line on stderr and exit code 2.
+It lives in ``scorers``, the lowest layer (``scorers`` -> ``sim`` -> ``drivers`` ->
+``executive``, each importing downwards only), so that any layer may import it without
+importing upwards. Each error carries a message a person can act on; the CLI prints it
+as one line on stderr and exits with the error's ``exit_code``:
+
+- :class:`MacgyverError` (exit 1): the root;
+- :class:`InputError` (exit 2): bad input data (a corrupt file, a NaN spectrum, an
+  unknown action); :class:`ConfigError` (exit 2): a configuration or usage problem;
+- ``drivers.errors.DeviceFault`` (exit 3): a device did not do its job; the run stops;
+- ``drivers.errors.TaskFailure`` (exit 1): the device worked but the task did not (the
+  parts cannot be attached, the grasp slipped); the attempt fails and the executive
+  tries the next candidate.
 """
 
 from __future__ import annotations
 
-# MacgyverError moved to macgyver.errors; re-exported here until executive/behaviours/segment.py,
-# executive/behaviours/validate.py, executive/bench/sim_trials.py, executive/bench/training_trials.py,
-# drivers/zenoh_common/link.py, drivers/arm/sim.py and bench/run.py import it from there.
-from macgyver.errors import MacgyverError
+
+class MacgyverError(Exception):
+    """Base of every error this project raises on purpose."""
+
+    exit_code: int = 1
 
 
 class InputError(MacgyverError, ValueError):

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from macgyver.errors import MacgyverError
+from scorers.errors import MacgyverError
 from sim.world import PANDA_READY
 
 #: Joint indices of the Panda in ``franka_panda/panda.urdf`` (pybullet_data).

@@ -27,7 +27,7 @@ import numpy as np
 import pybullet as p
 from scipy.spatial.transform import Rotation
 
-from macgyver.errors import MacgyverError
+from scorers.errors import MacgyverError
 from sim.bodies import SimObject
 from sim.catalogue import PointRef
 from sim.materials import material

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from macgyver.errors import MacgyverError
 from scorers.actions import load_simulator_scans
+from scorers.errors import MacgyverError
 from scorers.io.datadir import require_data
 from scorers.io.scio import ScioExport, ScioScan, read_scio_csv
 from sim.materials import MATERIAL_NAMES

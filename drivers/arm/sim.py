@@ -68,8 +68,7 @@ from drivers.errors import (
 from drivers.jobs import CancelToken, Job, ThreadJob
 from drivers.registry import SharedResources, check_settings
 from drivers.sim_world import WORLD_SETTINGS, SimDevice, SimSession, shared_session
-from macgyver.errors import MacgyverError
-from scorers.errors import ConfigError
+from scorers.errors import ConfigError, MacgyverError
 
 T = TypeVar("T")
 

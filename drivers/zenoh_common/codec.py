@@ -48,8 +48,7 @@ from drivers.errors import (
     TaskFailure,
 )
 from drivers.scio.protocol import ScioStatus, SpectrumReading
-from macgyver.errors import MacgyverError
-from scorers.errors import ConfigError, InputError
+from scorers.errors import ConfigError, InputError, MacgyverError
 from scorers.rgbd import CameraIntrinsics, RGBDFrame
 
 #: Major version of the protocol; a message of another major version is refused.

@@ -32,8 +32,7 @@ from drivers.zenoh_common.codec import (
     encode_request,
     error_from_wire,
 )
-from macgyver.errors import MacgyverError
-from scorers.errors import ConfigError
+from scorers.errors import ConfigError, MacgyverError
 
 T = TypeVar("T")
 _log = logging.getLogger(__name__)

@@ -18,9 +18,8 @@ from drivers.errors import DeviceFault
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
 from executive.records import AttemptOutcome, Blame, Observation
-from macgyver.errors import MacgyverError
 from scorers.candidate import Candidate
-from scorers.errors import InputError
+from scorers.errors import InputError, MacgyverError
 
 
 class Build(JobSteps):

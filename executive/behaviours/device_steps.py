@@ -36,8 +36,7 @@ from drivers.jobs import Job
 from drivers.registry import Devices
 from executive import blackboard as bb
 from executive.records import FaultRecord
-from macgyver.errors import MacgyverError
-from scorers.errors import ConfigError
+from scorers.errors import ConfigError, MacgyverError
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from drivers.scio.protocol import SPECTRUM_LENGTH, SpectrumReading
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
 from executive.records import Observation
-from macgyver.errors import MacgyverError
+from scorers.errors import MacgyverError
 
 
 def check_reading(reading: SpectrumReading, *, target: str) -> np.ndarray:

@@ -23,9 +23,8 @@ from drivers.jobs import Job, ThreadJob
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
 from executive.records import Observation
-from macgyver.errors import MacgyverError
 from scorers.candidate import Candidate
-from scorers.errors import InputError
+from scorers.errors import InputError, MacgyverError
 
 
 class Ranker(Protocol):

@@ -26,7 +26,7 @@ from drivers.jobs import Job, ThreadJob
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
 from executive.records import Observation
-from macgyver.errors import MacgyverError
+from scorers.errors import MacgyverError
 
 if TYPE_CHECKING:
     from scorers.segmentation import SegmentationParams

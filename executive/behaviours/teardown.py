@@ -14,7 +14,7 @@ from drivers.errors import DeviceFault
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
 from executive.records import FaultRecord
-from macgyver.errors import MacgyverError
+from scorers.errors import MacgyverError
 
 
 class Teardown(JobSteps):

@@ -15,8 +15,8 @@ from drivers.errors import DeviceFault
 from executive import blackboard as bb
 from executive.behaviours.device_steps import JobSteps, Step
 from executive.records import AttemptOutcome, Blame
-from macgyver.errors import MacgyverError
 from scorers.candidate import Candidate
+from scorers.errors import MacgyverError
 
 
 class Validate(JobSteps):

@@ -312,7 +312,7 @@ def _models(shape: str) -> Any:
 def _run_one(spec: SceneSpec) -> dict[str, Any]:
     """One scene in a worker, as a checkpoint record (an error is recorded, not raised)."""
     from executive.datagen.sim_trials import run_scene
-    from macgyver.errors import MacgyverError
+    from scorers.errors import MacgyverError
 
     started = time.perf_counter()
     try:

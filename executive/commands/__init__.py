@@ -9,7 +9,7 @@ A command module defines:
 - ``run(args, out) -> int``: does the work and returns the exit code; ``out`` is an
   :class:`executive.output.Output`.
 
-Errors are raised as :class:`macgyver.errors.MacgyverError`; the CLI prints them
+Errors are raised as :class:`scorers.errors.MacgyverError`; the CLI prints them
 as one line on stderr and exits with the error's code.
 """
 

@@ -469,7 +469,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="generation seed (default 0)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     args = parser.parse_args(argv)
-    from macgyver.errors import MacgyverError
+    from scorers.errors import MacgyverError
 
     def say(message: str) -> None:
         if not args.quiet:

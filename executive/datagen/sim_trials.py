@@ -23,8 +23,8 @@ from drivers.arm.protocol import ObjectRef
 from drivers.jobs import Job, wait
 from drivers.sim_world import SimSession as SimSessionBase
 from executive.records import Observation
-from macgyver.errors import MacgyverError
 from scorers.candidate import Candidate
+from scorers.errors import MacgyverError
 
 #: Scan tries per object before it is left out (the tree's Retry: 1 + scan_retries).
 SCAN_TRIES = 3

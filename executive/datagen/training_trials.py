@@ -191,7 +191,7 @@ def _init_worker() -> None:
 
 
 def _run_one(job: tuple[TrainingScene, Path]) -> dict[str, Any]:
-    from macgyver.errors import MacgyverError
+    from scorers.errors import MacgyverError
 
     spec, out_dir = job
     try:

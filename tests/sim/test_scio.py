@@ -6,7 +6,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from macgyver.errors import MacgyverError
+from scorers.errors import MacgyverError
 from scorers.io.scio import read_scio_csv
 from sim.scio import PROBE_RANGE, ScanError, SimScio, material_library
 from sim.world import PANDA_ARM_JOINTS, TABLE_HEIGHT, World

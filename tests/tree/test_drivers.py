@@ -24,8 +24,7 @@ from drivers.errors import (
 from drivers.jobs import CancelToken, ThreadJob, TimedJob, wait
 from drivers.scio.mock import MockScio
 from drivers.scio.protocol import Scio
-from macgyver.errors import MacgyverError
-from scorers.errors import ConfigError
+from scorers.errors import ConfigError, MacgyverError
 
 
 def test_thread_job_polls_without_blocking_and_returns_or_raises() -> None:
