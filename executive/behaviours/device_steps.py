@@ -194,9 +194,5 @@ class JobSteps(py_trees.behaviour.Behaviour):
         self.board.set(bb.END_REASON, reason)
 
 
-#: The old name (moved; re-export until executive/behaviours/segment.py and validate.py are updated).
-DeviceSteps = JobSteps
-
-
 def _never() -> Job[Any]:
     raise AssertionError("placeholder step never starts")
