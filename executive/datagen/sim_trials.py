@@ -4,7 +4,7 @@ A scene is ``executive run --action A --objects N --seed S`` without the tree: t
 world (``drivers.sim_world.SimSession``), the same devices (the sim camera rendering
 inline, the sim SCiO, the sim arm), the same segmenter and capabilities
 (``executive.assembly``), the same real ranker (``ScorersRanker``, macgyver mode)
-and the same feasibility filter as the tree's Arbitrate. Then, instead of stopping at
+and the same feasibility filter as the tree's Drop infeasible. Then, instead of stopping at
 the first tool that works, every candidate up to the rank limit is built and validated
 in rank order, exactly as the tree's Build, Validate and Teardown drive the arm (pick
 the substitute or the handle, attach the part, perform the action, release, reset the
@@ -207,7 +207,7 @@ def feasible_ranking(
     ranker: Any, action: str, observations: Sequence[Observation], strategy: str
 ) -> list[Candidate]:
     """The ranking the tree would try: ranker output as blackboard entries, infeasible
-    ones dropped (Arbitrate's filter), ranks as the ranker gave them."""
+    ones dropped (Drop infeasible's filter), ranks as the ranker gave them."""
     candidates = ranker(action=action, observations=observations, strategy=strategy)
     entries = [
         replace(candidate, rank=index) for index, candidate in enumerate(candidates, start=1)
