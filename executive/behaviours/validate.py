@@ -65,7 +65,12 @@ class Validate(JobSteps):
             blame = Blame(role="work", object=candidate.objects[0], attachment=candidate.attachment)
         self.board.set(
             bb.ATTEMPT_OUTCOME,
-            AttemptOutcome(outcome=verdict, reason=outcome.reason, blame=blame),
+            AttemptOutcome(
+                outcome=verdict,
+                reason=outcome.reason,
+                blame=blame,
+                measurements=dict(outcome.measurements),
+            ),
         )
         self.feedback_message = f"{verdict}: {outcome.reason}"
         return Status.SUCCESS if outcome.success else Status.FAILURE

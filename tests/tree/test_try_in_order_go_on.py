@@ -5,6 +5,8 @@ from __future__ import annotations
 import py_trees
 
 from drivers.arm.mock import MockArm
+from drivers.arm.protocol import ActionOutcome
+from drivers.jobs import Job
 from executive.behaviours.build import Build
 from executive.behaviours.drop_infeasible import DropInfeasible
 from executive.behaviours.score import Score
@@ -91,3 +93,29 @@ def test_goes_on_to_the_end_of_the_ranking_after_a_success() -> None:
 
     assert report.success and report.solution is not None and report.solution.rank == 1
     assert [a.outcome for a in report.attempts] == ["success", "failed", "failed", "failed"]
+
+
+class MeasuringMockArm(MockArm):
+    """A mock arm whose judge reports a number with every verdict (as the simulator's)."""
+
+    def execute_action(self, *, action: str, tool: tuple[str, ...]) -> Job[ActionOutcome]:
+        key = "+".join(tool)
+        worked = key in self.successful_tools
+
+        def outcome() -> ActionOutcome:
+            verdict = "works" if worked else "did not work"
+            measured = {"value": 0.9 if worked else 0.1, "threshold": 0.5}
+            return ActionOutcome(success=worked, reason=f"mock: {verdict}", measurements=measured)
+
+        return self._job(
+            "execute_action", key=key, description=f"{action} with {key}", value=outcome
+        )
+
+
+def test_the_judges_measurements_reach_every_attempt() -> None:
+    arm = MeasuringMockArm(successful_tools=["spoon"])
+    report = finish(_go_on_run(arm, max_attempts=3))
+
+    measured = [(a.outcome, dict(a.measurements)) for a in report.attempts]
+    assert measured[0] == ("failed", {"value": 0.1, "threshold": 0.5})
+    assert ("success", {"value": 0.9, "threshold": 0.5}) in measured
