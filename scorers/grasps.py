@@ -378,7 +378,7 @@ def rim_grasps(
     """
     hand, search = hand or HandGeometry(), search or RimSearch()
     points = _checked(points)
-    up = _unit(up)
+    up = unit_vector(up)
     rng = np.random.default_rng(seed)
     if len(points) > GraspSearch.max_points:
         points = points[rng.choice(len(points), GraspSearch.max_points, replace=False)]
@@ -422,7 +422,7 @@ def _rim_grasp(
         return None
     outward = rim - (rim @ up) * up - centre
     normal = normal if normal @ outward >= 0 else -normal
-    approach = _unit(-up - (-up @ normal) * normal)
+    approach = unit_vector(-up - (-up @ normal) * normal)
     axis = np.cross(approach, normal)
     near = points[tree.query_ball_point(rim, hand.aperture)] - rim
     down, off, along = near @ approach, near @ normal, near @ axis
@@ -443,7 +443,8 @@ def _rim_grasp(
     )
 
 
-def _unit(vector: np.ndarray) -> np.ndarray:
+def unit_vector(vector) -> np.ndarray:
+    """``vector`` scaled to length 1; InputError unless it is a finite non-zero 3-vector."""
     vector = np.asarray(vector, dtype=np.float64)
     norm = np.linalg.norm(vector)
     if vector.shape != (3,) or not np.isfinite(vector).all() or norm == 0:

@@ -212,8 +212,9 @@ class WithToolwebFallback:
     held out from that object has seen none at all. Where fewer than MIN_SUPPORT
     distinct objects worked as substitutes for an action, its substitute scores give way
     to the ToolWeb joint networks; where fewer worked as its action part, its part and
-    handle scores give way to the ToolWeb part classifiers (when those are trusted; else :func:`parts_trusted` says no
-    and the ranking scores the aligned composite with the joint networks). The ToolWeb
+    handle scores give way to the ToolWeb part classifiers (when those are trusted; else
+    ``scorers.ranking.parts_trusted`` says no and the ranking scores the aligned
+    composite with the joint networks). The ToolWeb
     networks read the ESF, the first 640 values of a sim descriptor.
     """
 
@@ -225,6 +226,9 @@ class WithToolwebFallback:
         """The sim model's card."""
         return self.sim.card
 
+    def _substitutes_from_sim(self, action: str) -> bool:
+        return self.sim.trusted_role("substitute", action)
+
     def _parts_from_sim(self, action: str) -> bool:
         # The action part is what makes a construction work for one action; handles are
         # the same few graspable or magnetic sticks for every action, so their support
@@ -233,12 +237,11 @@ class WithToolwebFallback:
 
     def source(self, role: str, action: str) -> str:
         """ "sim" or "toolweb": which model scores ``role`` ("substitute" or "construction")."""
-        if role == "substitute":
-            return "sim" if self.sim.trusted_role("substitute", action) else "toolweb"
-        return "sim" if self._parts_from_sim(action) else "toolweb"
+        from_sim = self._substitutes_from_sim if role == "substitute" else self._parts_from_sim
+        return "sim" if from_sim(action) else "toolweb"
 
     def phi_shape(self, descriptors: np.ndarray, action: str) -> np.ndarray:
-        if self.source("substitute", action) == "sim":
+        if self._substitutes_from_sim(action):
             return self.sim.phi_shape(descriptors, action)
         return self.joint.phi_shape(np.asarray(descriptors)[:, :ESF_SIZE], action)
 

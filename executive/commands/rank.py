@@ -8,7 +8,6 @@ the clouds, and optionally a capabilities JSON, then prints the top of the ranki
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,7 @@ from scorers.attachment import (
 )
 from scorers.candidate import Candidate
 from scorers.errors import ConfigError, InputError
+from scorers.grasps import unit_vector
 from scorers.io.ply import read_points
 from scorers.io.scio import read_scio_csv
 from scorers.ranking import (
@@ -91,7 +91,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--up",
-        type=unit_vector,
+        type=table_normal,
         metavar="X,Y,Z",
         help="the table's normal in the clouds' frame (e.g. from the camera's pose): the "
         "grasp search then closes each view by its unseen underside and finds the rims "
@@ -105,17 +105,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def unit_vector(text: str) -> tuple[float, float, float]:
+def table_normal(text: str) -> tuple[float, float, float]:
     """ "X,Y,Z" -> a unit 3-vector; argparse reports a bad one naming the flag."""
     try:
-        values = [float(part) for part in text.split(",")]
-    except ValueError:
-        values = []
-    norm = math.hypot(*values) if len(values) == 3 else 0.0
-    if len(values) != 3 or not math.isfinite(norm) or norm == 0.0:
-        raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z not all 0, got {text!r}")
-    x, y, z = (value / norm for value in values)
-    return (x, y, z)
+        x, y, z = unit_vector([float(part) for part in text.split(",")])
+    except ValueError:  # not three numbers, all 0 or not finite (InputError is one)
+        raise argparse.ArgumentTypeError(
+            f"expected three numbers X,Y,Z not all 0, got {text!r}"
+        ) from None
+    return (float(x), float(y), float(z))
 
 
 def load_models(seed: int) -> ScoringModels:

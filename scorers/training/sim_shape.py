@@ -86,7 +86,7 @@ class TrialSet:
 
     def support(self) -> dict[str, dict[str, int]]:
         """Per role and action, how many distinct objects worked in that role: what the
-        model's outputs for (role, action) have learned from (see SimShapeModel.trusted)."""
+        model's outputs for (role, action) have learned from (see SimShapeModel.trusted_role)."""
         worked: dict[str, dict[str, set[str]]] = {role: {} for role in ROLES}
         for row, action, ok in self.substitutes:
             if ok:
